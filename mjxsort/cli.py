@@ -1,0 +1,74 @@
+"""Command-line flags generated 1:1 from config dataclasses (field docstrings become the help)."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import typing
+
+
+def field_docs(cls) -> dict[str, str]:
+  """The string literal that follows each field in the class body, as its documentation."""
+  try:
+    tree = ast.parse(inspect.getsource(cls).lstrip())
+  except (OSError, TypeError):
+    return {}
+  docs, body = {}, tree.body[0].body
+  for node, nxt in zip(body, body[1:]):
+    if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+        and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+        and isinstance(nxt.value.value, str)):
+      docs[node.target.id] = " ".join(nxt.value.value.split())
+  return docs
+
+
+def _flag(name: str) -> str:
+  return "--" + name.replace("_", "-")
+
+
+def _parser_for(tp):
+  origin = typing.get_origin(tp)
+  if origin is tuple:
+    inner = typing.get_args(tp)[0]
+    return lambda s: tuple(inner(v) for v in s.split(","))
+  if tp is bool:
+    return None
+  if origin is typing.Union or str(origin) == "<class 'types.UnionType'>":
+    args = [a for a in typing.get_args(tp) if a is not type(None)]
+    base = args[0]
+    return lambda s: None if s.lower() == "none" else base(s)
+  return tp
+
+
+def add_dataclass_flags(parser: argparse.ArgumentParser, cls, prefix: str = "", skip=(),
+                        title: str | None = None):
+  """Adds one flag per field of `cls` (default None = keep the dataclass default)."""
+  group = parser.add_argument_group(title or cls.__name__)
+  hints = typing.get_type_hints(cls)
+  docs = field_docs(cls)
+  for f in dataclasses.fields(cls):
+    if f.name in skip:
+      continue
+    tp = hints[f.name]
+    dest = prefix + f.name
+    help_text = f"{docs.get(f.name, '')} (default: {f.default!r})".replace("%", "%%")
+    if tp is bool:
+      group.add_argument(_flag(prefix + f.name), dest=dest, action=argparse.BooleanOptionalAction,
+                         default=None, help=help_text)
+    else:
+      kwargs = dict(dest=dest, default=None, type=_parser_for(tp), help=help_text)
+      if typing.get_origin(tp) is typing.Literal:
+        kwargs.update(type=str, choices=typing.get_args(tp))
+      group.add_argument(_flag(prefix + f.name), **kwargs)
+
+
+def overrides_from_args(args: argparse.Namespace, cls, prefix: str = "") -> dict:
+  """The flags of `cls` that were given on the command line."""
+  out = {}
+  for f in dataclasses.fields(cls):
+    value = getattr(args, prefix + f.name, None)
+    if value is not None:
+      out[f.name] = value
+  return out

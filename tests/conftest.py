@@ -1,0 +1,44 @@
+import os
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
+
+import functools  # noqa: E402
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from mjxsort.env.config import tiny_env_config  # noqa: E402
+from mjxsort.env.sorting_env import BinSortEnv, SceneSpec  # noqa: E402
+
+
+@functools.lru_cache(maxsize=None)
+def tiny_env(**overrides) -> BinSortEnv:
+  """Tiny environments are cached: building and compiling them is the slow part of the tests."""
+  return BinSortEnv(tiny_env_config(**overrides))
+
+
+@functools.lru_cache(maxsize=None)
+def jitted(env):
+  return jax.jit(env.reset_to), jax.jit(env.step)
+
+
+def spec(env, placements):
+  """SceneSpec with `placements` = {slot: (x, y, yaw)}; other slots inactive."""
+  n = env.config.n_objects
+  pos = np.zeros((n, 3), np.float32)
+  pos[:, 2] = np.nan
+  yaw = np.zeros(n, np.float32)
+  active = np.zeros(n, bool)
+  for i, (x, y, a) in placements.items():
+    pos[i, :2] = (x, y)
+    yaw[i] = a
+    active[i] = True
+  return SceneSpec(pos=pos, yaw=yaw, active=active)
+
+
+@pytest.fixture
+def env11():
+  """One cube slot (0) and one cuboid slot (1), 32 x 32 map, 4 rotations."""
+  return tiny_env(n_cubes=1, n_cuboids=1)

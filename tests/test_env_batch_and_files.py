@@ -1,0 +1,145 @@
+"""vmap equals one-by-one, determinism, auto-reset, scene files, protocol, play CLI."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import jitted, tiny_env
+from mjxsort import policies, scenes
+from mjxsort.env.wrappers import auto_reset_step, make_reset_pool
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_vmapped_batch_equals_one_by_one_and_is_deterministic():
+  """Separated objects: dropped piles are chaotic, so float-order differences between a batched
+  and a single computation would grow there; here they must stay at float precision."""
+  env = tiny_env(n_cubes=2, n_cuboids=2)
+  specs = scenes.batch_specs([
+      scenes.Scene(f"s{i}", (scenes.SceneObject("cube", -0.05 + 0.01 * i, 0.0, 0.1 * i),
+                             scenes.SceneObject("cube", 0.08, 0.1 - 0.02 * i),
+                             scenes.SceneObject("cuboid", 0.05, -0.1, 0.3 * i)))
+      for i in range(3)], env.config)
+  actions = jnp.array([[0, 16, 8], [0, 16, 9], [0, 16, 10]], jnp.int32)  # push each cube 0 to +x
+  run = lambda sp, a: env.step(env.reset_to(sp), a)
+  batch = jax.jit(jax.vmap(run))(specs, actions)
+  single = jax.jit(run)
+  for i in range(3):
+    one = single(jax.tree.map(lambda x: x[i], specs), actions[i])
+    np.testing.assert_allclose(np.asarray(batch.data.qpos[i]), np.asarray(one.data.qpos), atol=1e-4)
+    np.testing.assert_allclose(np.asarray(batch.obs[i]), np.asarray(one.obs), atol=1e-4)
+    assert float(batch.reward[i]) == float(one.reward)
+    assert bool(batch.metrics["changed"][i]) == bool(one.metrics["changed"])
+  assert np.any(np.asarray(batch.metrics["changed"]))
+  key = jax.random.PRNGKey(4)
+  first, second = (jax.jit(env.reset)(key) for _ in range(2))
+  np.testing.assert_array_equal(np.asarray(first.data.qpos), np.asarray(second.data.qpos))
+
+
+def test_auto_reset_replaces_finished_scenes_only():
+  env = tiny_env(n_cubes=1, n_cuboids=1, max_no_change=0)
+  pool = jax.jit(lambda k: make_reset_pool(env, k, 4))(jax.random.PRNGKey(0))
+  state = jax.jit(env.reset)(jax.random.PRNGKey(5))
+  empty = jnp.array([0, 1, 1], jnp.int32)  # corner push: no change, and max_no_change=0 truncates
+  transition, cont = jax.jit(lambda s, a: auto_reset_step(env, s, a, pool, 2))(state, empty)
+  assert bool(transition.truncated)
+  np.testing.assert_allclose(np.asarray(transition.obs), np.asarray(state.obs), atol=1e-4)  # true s'
+  np.testing.assert_array_equal(np.asarray(cont.obs), np.asarray(pool.obs[2]))
+  assert int(cont.step_count) == 0
+
+
+def test_protocol_file_is_shipped_and_matches_generator(tmp_path):
+  shipped = scenes.load_scenes("protocol")
+  assert len(shipped) == 40
+  subsets = [s.subset for s in shipped]
+  assert subsets.count("training") == 25 and subsets.count("random_split") == 10
+  assert subsets.count("challenging") == 5
+  assert all(s.n_cubes + s.n_cuboids == 6 for s in shipped)
+  assert any(s.n_cubes != 3 for s in shipped if s.subset == "random_split")
+  out = tmp_path / "p.json"
+  subprocess.run([sys.executable, "-m", "mjxsort.scenes", "--out", str(out)], check=True, cwd=ROOT)
+  assert scenes.load_scenes(out) == shipped  # deterministic
+  r = subprocess.run([sys.executable, "-m", "mjxsort.scenes", "--out", str(out)], cwd=ROOT,
+                     capture_output=True, text=True)
+  assert r.returncode != 0 and "exists" in r.stderr
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda d: d.update(format="other/2"), "field 'format'"),
+    (lambda d: d["scenes"][0].pop("name"), "scene #0: field 'name'"),
+    (lambda d: d["scenes"][1]["objects"][2].update(type="sphere"), "scene 'b': objects\\[2\\].type"),
+    (lambda d: d["scenes"][1]["objects"][0].update(x="left"), "scene 'b': objects\\[0\\].x"),
+    (lambda d: d["scenes"][0]["objects"][0].update(y=0.5), "outside the table"),
+    (lambda d: d["scenes"][0]["objects"][0].pop("x"), "objects\\[0\\].x: missing"),
+    (lambda d: d["scenes"][1].update(name="a"), "duplicate"),
+])
+def test_malformed_scene_file_names_scene_and_field(tmp_path, mutate, message):
+  doc = {"format": "mjxsort-scenes/1", "scenes": [
+      {"name": "a", "objects": [{"type": "cube", "x": 0.0, "y": 0.0, "yaw": 0.0}]},
+      {"name": "b", "objects": [{"type": "cube", "x": 0.0, "y": 0.0},
+                                {"type": "cuboid", "x": 0.1, "y": 0.0},
+                                {"type": "cube", "x": 0.05, "y": 0.05}]}]}
+  mutate(doc)
+  path = tmp_path / "bad.json"
+  path.write_text(json.dumps(doc))
+  with pytest.raises(scenes.SceneFileError, match=message):
+    scenes.load_scenes(path)
+
+
+def test_scene_needs_enough_slots():
+  s = scenes.Scene("many", tuple(scenes.SceneObject("cube", 0.0, 0.0) for _ in range(3)))
+  with pytest.raises(scenes.SceneFileError, match="'many' has 3 cubes"):
+    scenes.scene_arrays(s, tiny_env(n_cubes=2, n_cuboids=1).config)
+
+
+def test_play_cli_writes_steps_and_pngs(tmp_path):
+  scene = {"format": "mjxsort-scenes/1", "scenes": [
+      {"name": "one", "objects": [{"type": "cube", "x": -0.08, "y": 0.0, "yaw": 0.0},
+                                  {"type": "cuboid", "x": 0.05, "y": 0.1, "yaw": 0.0}]}]}
+  f = tmp_path / "s.json"
+  f.write_text(json.dumps(scene))
+  out = tmp_path / "out"
+  # 32 x 32 map, 4 rotations: r=2 pushes towards -x from just right of the cube (row 16, col 13)
+  cmd = [sys.executable, "-m", "mjxsort.play", "--scene", str(f), "--actions", "2:16:13,0:2:2",
+         "--out", str(out), "--env-heightmap-size", "32", "--env-ray-rows-per-chunk", "32",
+         "--env-n-rotations", "4"]
+  subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True)
+  steps = json.loads((out / "steps.json").read_text())["steps"]
+  assert [s["reward"] for s in steps] == [2.0, -0.5]
+  assert steps[0]["objects_sorted"] == 1 and not steps[0]["objects"][0]["active"]
+  assert (out / "step_001.png").stat().st_size > 1000
+  r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)  # refuses to overwrite
+  assert r.returncode != 0 and "exists" in r.stderr
+  bad = cmd[:5] + ["9:0:0"] + cmd[6:]
+  bad[bad.index(str(out))] = str(tmp_path / "o2")
+  r = subprocess.run(bad, cwd=ROOT, capture_output=True, text=True)
+  assert r.returncode != 0 and "rotation 9 out of range" in r.stderr
+
+
+def test_heuristic_and_random_policies_on_tiny_protocol_subset():
+  """The heuristic sorts scenes that the random policy does not (tiny map; the full protocol at
+  224 x 224 is run by bench/heuristic_protocol.py)."""
+  shipped = [s for s in scenes.load_scenes("protocol") if s.subset == "training"][:6]
+  env = tiny_env(n_cubes=3, n_cuboids=3)
+  specs = scenes.batch_specs(shipped, env.config)
+  results = {}
+  for name, policy in (("heuristic", policies.heuristic_action), ("random", policies.random_action)):
+    @jax.jit
+    def run(specs, key):
+      states = jax.vmap(env.reset_to)(specs)
+      def body(s, k):
+        a = jax.vmap(lambda st, kk: policy(env, st, kk))(s, jax.random.split(k, len(shipped)))
+        nxt = jax.vmap(env.step)(s, a)
+        done = s.terminal | s.truncated
+        return jax.tree.map(lambda x, y: jnp.where(done.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), s, nxt), None
+      return jax.lax.scan(body, states, jax.random.split(key, 40))[0]
+    final = run(specs, jax.random.PRNGKey(0))
+    results[name] = float(np.mean(np.asarray(final.terminal)))
+  assert results["heuristic"] >= 0.8, results
+  assert results["random"] <= 0.2, results

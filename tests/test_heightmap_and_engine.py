@@ -1,0 +1,130 @@
+"""Heightmap against analytic box tops and MuJoCo's C mj_ray; MJX push against the C engine."""
+
+import math
+
+import jax
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from conftest import jitted, spec, tiny_env
+from mjxsort.env import heightmap as hm
+from mjxsort.env.scene_xml import PUSHER_PARK, RAY_GEOM_GROUPS
+
+
+def _inside_rotated_box(x, y, cx, cy, yaw, hx, hy, margin):
+  c, s = math.cos(yaw), math.sin(yaw)
+  lx = c * (x - cx) + s * (y - cy)
+  ly = -s * (x - cx) + c * (y - cy)
+  return (np.abs(lx) < hx - margin) & (np.abs(ly) < hy - margin)
+
+
+def _outside_rotated_box(x, y, cx, cy, yaw, hx, hy, margin):
+  return ~_inside_rotated_box(x, y, cx, cy, yaw, hx + 2 * margin, hy + 2 * margin, 0.0)
+
+
+def test_heightmap_matches_analytic_box_tops():
+  env = tiny_env(n_cubes=1, n_cuboids=1, heightmap_size=64, ray_rows_per_chunk=16)
+  reset_to, _ = jitted(env)
+  cube, cuboid = (0.03, -0.05, 0.3), (-0.04, 0.08, 1.1)
+  state = reset_to(spec(env, {0: cube, 1: cuboid}))
+  heights = np.asarray(state.obs)
+  c = env.config
+  xs, ys = hm.pixel_centres(c)
+  gx, gy = np.meshgrid(xs, ys)  # gx[row, col] = x of col, gy[row, col] = y of row
+  pos = np.asarray(env.object_positions(state.data))
+  px = c.pixel_size
+  for i, (_, _, yaw) in enumerate((cube, cuboid)):
+    hx, hy, hz = env.half_sizes[i]
+    inside = _inside_rotated_box(gx, gy, pos[i, 0], pos[i, 1], yaw, hx, hy, px)
+    assert inside.sum() > 5
+    np.testing.assert_allclose(heights[inside], pos[i, 2] + hz, atol=1e-4)
+    np.testing.assert_allclose(pos[i, 2], hz, atol=0.001)  # resting on the table
+  far = (_outside_rotated_box(gx, gy, pos[0, 0], pos[0, 1], cube[2], *env.half_sizes[0, :2], px)
+         & _outside_rotated_box(gx, gy, pos[1, 0], pos[1, 1], cuboid[2], *env.half_sizes[1, :2], px))
+  line = np.abs(np.abs(gx) - c.goal_boundary) < c.goal_line_width / 2
+  np.testing.assert_allclose(heights[far & ~line], 0.0, atol=1e-6)
+  np.testing.assert_allclose(heights[far & line], c.goal_line_height, atol=1e-5)
+
+
+def test_heightmap_line_visible_at_full_resolution():
+  """At 224 x 224 each goal line covers at least one full pixel column."""
+  from mjxsort.env.config import EnvConfig
+  c = EnvConfig()
+  xs, _ = hm.pixel_centres(c)
+  for sign in (-1, 1):
+    assert np.sum(np.abs(xs - sign * c.goal_boundary) < c.goal_line_width / 2) >= 1
+
+
+def test_heightmap_matches_c_mj_ray():
+  env = tiny_env(n_cubes=2, n_cuboids=2)
+  state = jax.jit(env.reset)(jax.random.PRNGKey(7))
+  mj_data = mjx.get_data(env.mj_model, state.data)
+  mujoco.mj_kinematics(env.mj_model, mj_data)
+  c = env.config
+  xs, ys = hm.pixel_centres(c)
+  groups = np.array(RAY_GEOM_GROUPS, np.uint8)
+  geomid = np.zeros(1, np.int32)
+  heights = np.zeros((c.heightmap_size,) * 2)
+  ids = np.zeros((c.heightmap_size,) * 2, int)
+  for r, y in enumerate(ys):
+    for col, x in enumerate(xs):
+      d = mujoco.mj_ray(env.mj_model, mj_data, np.array([x, y, c.ray_origin_height]),
+                        np.array([0.0, 0.0, -1.0]), groups, 1, -1, geomid)
+      heights[r, col] = 0.0 if d < 0 else max(c.ray_origin_height - d, 0.0)
+      ids[r, col] = geomid[0]
+  np.testing.assert_allclose(np.asarray(state.obs), heights, atol=2e-5)
+  agree = np.mean(np.asarray(state.geom_map) == ids)
+  assert agree > 0.995, agree  # pixels exactly on an edge may pick either geom
+  assert np.any(heights > 0.015)  # the objects are in the picture
+
+
+def _c_engine_push(env, state, action):
+  """The same push, simulated by MuJoCo's C engine with the same model and trajectory."""
+  c = env.config
+  m = env.mj_model
+  d = mjx.get_data(m, state.data)
+  r, row, col = (int(v) for v in action)
+  angle = r * 2 * math.pi / c.n_rotations
+  x, y = hm.pixel_to_world(c, row, col)
+  limit = c.half_size - c.finger_width / 2 - c.wall_margin
+  start = np.clip([x, y], -limit, limit)
+  end = np.clip(start + c.push_length * np.array([math.cos(angle), math.sin(angle)]), -limit, limit)
+  k = c.window_half_pixels
+  window = np.pad(np.asarray(state.obs), k)[row:row + 2 * k + 1, col:col + 2 * k + 1]
+  bottom = window.max() + c.push_clearance
+  top = max(c.approach_height, bottom + 0.02)
+  waypoints = ([(start, top - (j + 1) / c.descend_steps * (top - bottom)) for j in range(c.descend_steps)]
+               + [(start + (j + 1) / c.push_steps * (end - start), bottom) for j in range(c.push_steps)]
+               + [(end, bottom + (j + 1) / c.lift_steps * (top - bottom)) for j in range(c.lift_steps)])
+  for xy, z in waypoints:
+    d.mocap_pos[0] = [xy[0], xy[1], z + c.finger_height / 2]
+    mujoco.mj_step(m, d)
+  d.mocap_pos[0] = PUSHER_PARK
+  for _ in range(c.settle_steps):
+    mujoco.mj_step(m, d)
+  return d.qpos.reshape(-1, 7)[:, :3].copy()
+
+
+def test_mjx_push_matches_c_engine():
+  """Default physics (8 ms steps, 4 solver iterations) on a small map. Measured: 1-2 mm apart;
+  at 10 ms steps (the tiny test physics) the gap grows to ~5 mm, so that is not compared."""
+  from mjxsort.env.config import EnvConfig
+  d = EnvConfig()
+  env11 = tiny_env(n_cubes=1, n_cuboids=1, timestep=d.timestep, descend_steps=d.descend_steps,
+                   push_steps=d.push_steps, lift_steps=d.lift_steps, settle_steps=d.settle_steps)
+  reset_to, step = jitted(env11)
+  c = env11.config
+  state = reset_to(spec(env11, {0: (0.0, 0.0, 0.2), 1: (0.03, -0.09, 0.0)}))
+  # push the cube towards +x from behind its face, then the cuboid towards +y
+  for action in ([0, 16, 11], [1, 5, 18]):
+    action = np.array(action, np.int32)
+    expected = _c_engine_push(env11, state, action)
+    before = np.asarray(env11.object_positions(state.data))
+    state_next = step(state, action)
+    got = np.asarray(env11.object_positions(state_next.data))
+    moved = np.linalg.norm(expected[:, :2] - before[:, :2], axis=1)
+    assert moved.max() > 0.015, moved  # the push really moved something
+    np.testing.assert_allclose(got, expected, atol=3e-3)  # within 3 mm of the C engine
+    state = state_next
+  del c
