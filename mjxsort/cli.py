@@ -43,8 +43,10 @@ def _parser_for(tp):
 
 
 def add_dataclass_flags(parser: argparse.ArgumentParser, cls, prefix: str = "", skip=(),
-                        title: str | None = None):
-  """Adds one flag per field of `cls` (default None = keep the dataclass default)."""
+                        title: str | None = None, aliases: dict | None = None):
+  """Adds one flag per field of `cls` (default None = keep the dataclass default); `aliases` maps
+  a field name to extra flag spellings."""
+  aliases = aliases or {}
   group = parser.add_argument_group(title or cls.__name__)
   hints = typing.get_type_hints(cls)
   docs = field_docs(cls)
@@ -55,13 +57,13 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls, prefix: str = "", 
     dest = prefix + f.name
     help_text = f"{docs.get(f.name, '')} (default: {f.default!r})".replace("%", "%%")
     if tp is bool:
-      group.add_argument(_flag(prefix + f.name), dest=dest, action=argparse.BooleanOptionalAction,
-                         default=None, help=help_text)
+      group.add_argument(_flag(prefix + f.name), *aliases.get(f.name, ()), dest=dest,
+                         action=argparse.BooleanOptionalAction, default=None, help=help_text)
     else:
       kwargs = dict(dest=dest, default=None, type=_parser_for(tp), help=help_text)
       if typing.get_origin(tp) is typing.Literal:
         kwargs.update(type=str, choices=typing.get_args(tp))
-      group.add_argument(_flag(prefix + f.name), **kwargs)
+      group.add_argument(_flag(prefix + f.name), *aliases.get(f.name, ()), **kwargs)
 
 
 def overrides_from_args(args: argparse.Namespace, cls, prefix: str = "") -> dict:

@@ -116,7 +116,7 @@ def test_play_cli_writes_steps_and_pngs(tmp_path):
   assert (out / "step_001.png").stat().st_size > 1000
   r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)  # refuses to overwrite
   assert r.returncode != 0 and "exists" in r.stderr
-  bad = cmd[:5] + ["9:0:0"] + cmd[6:]
+  bad = cmd[:6] + ["9:0:0"] + cmd[7:]
   bad[bad.index(str(out))] = str(tmp_path / "o2")
   r = subprocess.run(bad, cwd=ROOT, capture_output=True, text=True)
   assert r.returncode != 0 and "rotation 9 out of range" in r.stderr

@@ -42,7 +42,7 @@ def test_heightmap_matches_analytic_box_tops():
     np.testing.assert_allclose(pos[i, 2], hz, atol=0.001)  # resting on the table
   far = (_outside_rotated_box(gx, gy, pos[0, 0], pos[0, 1], cube[2], *env.half_sizes[0, :2], px)
          & _outside_rotated_box(gx, gy, pos[1, 0], pos[1, 1], cuboid[2], *env.half_sizes[1, :2], px))
-  line = np.abs(np.abs(gx) - c.goal_boundary) < c.goal_line_width / 2
+  line = np.abs(np.abs(gx) - c.goal_boundary) < c.goal_line_visible_width / 2
   np.testing.assert_allclose(heights[far & ~line], 0.0, atol=1e-6)
   np.testing.assert_allclose(heights[far & line], c.goal_line_height, atol=1e-5)
 
@@ -53,7 +53,7 @@ def test_heightmap_line_visible_at_full_resolution():
   c = EnvConfig()
   xs, _ = hm.pixel_centres(c)
   for sign in (-1, 1):
-    assert np.sum(np.abs(xs - sign * c.goal_boundary) < c.goal_line_width / 2) >= 1
+    assert np.sum(np.abs(xs - sign * c.goal_boundary) < c.goal_line_visible_width / 2) >= 1
 
 
 def test_heightmap_matches_c_mj_ray():

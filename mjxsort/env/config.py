@@ -138,6 +138,11 @@ class EnvConfig:
     return self.workspace_size / self.heightmap_size
 
   @property
+  def goal_line_visible_width(self) -> float:
+    """Width of the goal lines as built: at least one pixel, so they show in coarse maps too."""
+    return max(self.goal_line_width, 1.01 * self.pixel_size)
+
+  @property
   def change_pixel_threshold(self) -> float:
     """The 300-pixel threshold scaled with the heightmap's area."""
     return self.change_pixels_224 * (self.heightmap_size / 224) ** 2

@@ -36,7 +36,7 @@ def object_half_sizes(config: EnvConfig) -> np.ndarray:
 def scene_xml(config: EnvConfig) -> str:
   h = config.half_size
   g = config.goal_boundary
-  lw, lh = config.goal_line_width / 2, config.goal_line_height / 2
+  lw, lh = config.goal_line_visible_width / 2, config.goal_line_height / 2
   fw, fh = config.finger_width / 2, config.finger_height / 2
   objects = []
   for i, (kind, half) in enumerate(zip(object_types(config), object_half_sizes(config))):

@@ -19,6 +19,18 @@ def make_reset_pool(env: BinSortEnv, key: jax.Array, size: int) -> State:
   return jax.vmap(env.reset)(jax.random.split(key, size))
 
 
+def live_pool_indices(pool: State, key: jax.Array, n: int) -> jax.Array:
+  """n random pool indices among scenes that still hold objects (a scene whose objects all
+  started inside their own goal regions is already terminal and must not be stepped)."""
+  live = ~pool.terminal
+  logits = jnp.where(jnp.any(live), jnp.where(live, 0.0, -jnp.inf), 0.0)
+  return jax.random.categorical(key, logits, shape=(n,))
+
+
+def pick_from_pool(pool: State, index) -> State:
+  return jax.tree.map(lambda x: x[index], pool)
+
+
 def _pick(pool: State, index):
   return jax.tree.map(lambda x: x[index], pool)
 

@@ -1,0 +1,53 @@
+"""Environment throughput: pushes/s (push + settle + heightmap + reward) per batch size, the
+single-push latency, and the split between physics and heightmap.
+
+  python bench/env_speed.py [--batches 1,64,256,1024,4096] [--size 224]
+"""
+
+import argparse
+import dataclasses
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from common import emit, timed  # noqa: E402
+from mjxsort import exploration  # noqa: E402
+from mjxsort.env import heightmap as hm  # noqa: E402
+from mjxsort.env.config import EnvConfig  # noqa: E402
+from mjxsort.env.sorting_env import BinSortEnv  # noqa: E402
+
+
+def main():
+  p = argparse.ArgumentParser()
+  p.add_argument("--batches", default="1,64,256,1024,4096")
+  p.add_argument("--size", type=int, default=224)
+  p.add_argument("--rows-per-chunk", type=int, default=0, help="0: pick by batch size")
+  args = p.parse_args()
+  explore = exploration.ExploreConfig()
+  for batch in (int(b) for b in args.batches.split(",")):
+    rows = args.rows_per_chunk or (28 if batch <= 256 else 8 if batch <= 1024 else 4)
+    config = EnvConfig(heightmap_size=args.size, ray_rows_per_chunk=rows)
+    env = BinSortEnv(config)
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
+    keys = jax.random.split(jax.random.PRNGKey(1), batch)
+    actions = jax.jit(jax.vmap(lambda s, k: exploration.random_action(explore, s.obs, config.n_rotations, k)))(states, keys)
+    step = jax.jit(jax.vmap(env.step))
+    compile_s, best = timed(step, states, actions, repeats=3)
+    physics = jax.jit(jax.vmap(lambda s, a: env._simulate_push(s.data, *env.push_geometry(s.obs, a))))
+    _, physics_s = timed(physics, states, actions, repeats=3)
+    heightmap = jax.jit(jax.vmap(lambda s: hm.cast_heightmap(config, env.model, s.data)))
+    _, heightmap_s = timed(heightmap, states, repeats=3)
+    emit(bench="env_speed", batch=batch, size=args.size, rows_per_chunk=rows,
+         substeps=config.push_substeps, pushes_per_s=batch / best, step_ms=best * 1e3,
+         physics_ms=physics_s * 1e3, heightmap_ms=heightmap_s * 1e3, compile_s=compile_s,
+         config={k: v for k, v in dataclasses.asdict(config).items()
+                 if k in ("timestep", "solver_iterations", "push_steps", "settle_steps")})
+    del states, actions, jnp
+
+
+if __name__ == "__main__":
+  main()

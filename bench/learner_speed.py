@@ -1,0 +1,63 @@
+"""Learner throughput: full Double-DQN update (online Q fwd+bwd on s, online + target Q fwd on s',
+mask fwd on s', mask fwd+bwd on s) per batch size and dtype, and greedy acting for many scenes.
+
+  python bench/learner_speed.py [--batches 15,64,256] [--dtypes float32,bfloat16] [--act 1024]
+"""
+
+import argparse
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from common import emit, timed  # noqa: E402
+from mjxsort.dqn import Agent, AgentConfig  # noqa: E402
+from mjxsort.exploration import ucb_action  # noqa: E402
+from mjxsort.networks import NetConfig  # noqa: E402
+from mjxsort.replay import Batch  # noqa: E402
+
+
+def main():
+  p = argparse.ArgumentParser()
+  p.add_argument("--batches", default="15,64,256")
+  p.add_argument("--dtypes", default="float32,bfloat16")
+  p.add_argument("--size", type=int, default=224)
+  p.add_argument("--act", default="1024", help="scene counts for greedy acting")
+  args = p.parse_args()
+  n = args.size
+  for dtype in args.dtypes.split(","):
+    agent = Agent(AgentConfig(), NetConfig(compute_dtype=dtype), 8)
+    learner = agent.init(jax.random.PRNGKey(0), n)
+    update = jax.jit(agent.update, donate_argnums=0)
+    for b in (int(x) for x in args.batches.split(",")):
+      k = jax.random.PRNGKey(b)
+      obs = jax.random.uniform(k, (b, n, n), maxval=0.05)
+      batch = Batch(index=jnp.arange(b), obs=obs, next_obs=obs[::-1], action=jnp.tile(jnp.array([[1, 100, 90]]), (b, 1)),
+                    reward=jnp.zeros(b), terminal=jnp.zeros(b, bool), changed=jnp.ones(b, bool),
+                    label=jnp.zeros(b))
+      import time
+      t0 = time.perf_counter()
+      learner, info = update(learner, batch)
+      jax.block_until_ready(info)
+      compile_s = time.perf_counter() - t0
+      reps = 20
+      t0 = time.perf_counter()
+      for _ in range(reps):
+        learner, info = update(learner, batch)
+      jax.block_until_ready(info)
+      per = (time.perf_counter() - t0) / reps
+      emit(bench="learner_update", dtype=dtype, batch=b, size=n, update_ms=per * 1e3,
+           updates_per_s=1 / per, samples_per_s=b / per, compile_s=compile_s)
+    for scenes in (int(x) for x in args.act.split(",")):
+      obs = jax.random.uniform(jax.random.PRNGKey(3), (scenes, n, n), maxval=0.05)
+      act = jax.jit(lambda l, o: jax.vmap(ucb_action, (0, None, None, None))(
+          agent.masked_q_maps(l, o), jnp.ones(8), 10, 1.0))
+      compile_s, best = timed(act, learner, obs, repeats=3)
+      emit(bench="greedy_act", dtype=dtype, scenes=scenes, size=n, act_ms=best * 1e3, compile_s=compile_s)
+
+
+if __name__ == "__main__":
+  main()

@@ -1,0 +1,103 @@
+"""Checkpoints: the whole TrainState (resume) and the policy alone (evaluation, shipping).
+
+Run directory layout:
+  config.json              the RunConfig
+  metrics.jsonl            one line per chunk
+  policy.npz               Q-net and mask-net parameters (a few MB)
+  checkpoint/state.npz     every leaf of the TrainState, replay included
+  checkpoint/meta.json     iteration of the checkpoint
+Files are written to a temporary name and renamed, so a crash never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import jax
+import numpy as np
+from flax import traverse_util
+
+
+class CheckpointError(ValueError):
+  pass
+
+
+def _atomic_savez(path, arrays: dict):
+  tmp = path + ".tmp.npz"
+  np.savez(tmp, **arrays)
+  os.replace(tmp, path)
+
+
+def _atomic_json(path, obj):
+  tmp = path + ".tmp"
+  with open(tmp, "w") as f:
+    json.dump(obj, f, indent=1)
+  os.replace(tmp, path)
+
+
+def save_state(run_dir: str, state, iteration: int):
+  d = os.path.join(run_dir, "checkpoint")
+  os.makedirs(d, exist_ok=True)
+  leaves = jax.tree.leaves(jax.device_get(state))
+  _atomic_savez(os.path.join(d, "state.npz"), {f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves)})
+  _atomic_json(os.path.join(d, "meta.json"), {"iteration": int(iteration), "n_leaves": len(leaves)})
+
+
+def load_state(run_dir: str, template):
+  """Loads a TrainState saved by save_state into the structure of `template` (may be abstract)."""
+  path = os.path.join(run_dir, "checkpoint", "state.npz")
+  if not os.path.exists(path):
+    raise CheckpointError(f"no checkpoint in {run_dir} (expected {path})")
+  leaves, treedef = jax.tree.flatten(template)
+  with np.load(path) as f:
+    stored = [f[f"leaf_{i:05d}"] for i in range(len(f.files))]
+  if len(stored) != len(leaves):
+    raise CheckpointError(f"checkpoint {path} has {len(stored)} arrays, this configuration needs "
+                          f"{len(leaves)}: it was made with a different configuration")
+  for i, (a, t) in enumerate(zip(stored, leaves)):
+    if a.shape != t.shape or a.dtype != t.dtype:
+      raise CheckpointError(f"checkpoint {path}: array {i} is {a.dtype}{list(a.shape)}, this "
+                            f"configuration needs {t.dtype}{list(t.shape)}")
+  return jax.tree.unflatten(treedef, [jax.numpy.asarray(a) for a in stored])
+
+
+def _flat(params, prefix):
+  return {f"{prefix}/{'/'.join(k)}": np.asarray(v)
+          for k, v in traverse_util.flatten_dict(jax.device_get(params)).items()}
+
+
+def save_policy(path: str, q_params, mask_params):
+  arrays = _flat(q_params, "q")
+  arrays.update(_flat(mask_params, "mask"))
+  _atomic_savez(path, arrays)
+
+
+def load_policy(path: str, q_template, mask_template):
+  """Returns (q_params, mask_params) shaped like the templates, or a CheckpointError naming the
+  first mismatch (a different resolution, rotation count or architecture)."""
+  if not os.path.exists(path):
+    raise CheckpointError(f"policy file {path} does not exist")
+  try:
+    with np.load(path) as f:
+      stored = {k: f[k] for k in f.files}
+  except Exception as e:  # noqa: BLE001 - any unreadable file gets the same clear message
+    raise CheckpointError(f"policy file {path} is not readable: {e}") from None
+  out = []
+  for prefix, template in (("q", q_template), ("mask", mask_template)):
+    flat = traverse_util.flatten_dict(template)
+    loaded = {}
+    for k, t in flat.items():
+      name = f"{prefix}/{'/'.join(k)}"
+      if name not in stored:
+        raise CheckpointError(f"policy {path} lacks parameter {name}: different architecture")
+      if stored[name].shape != tuple(t.shape):
+        raise CheckpointError(f"policy {path}: parameter {name} has shape {stored[name].shape}, "
+                              f"this configuration needs {tuple(t.shape)} (different rotations, "
+                              f"channels or levels)")
+      loaded[k] = jax.numpy.asarray(stored[name], t.dtype)
+    extra = [k for k in stored if k.startswith(prefix + "/") and tuple(k.split("/")[1:]) not in flat]
+    if extra:
+      raise CheckpointError(f"policy {path} has parameters this architecture lacks, e.g. {extra[0]}")
+    out.append(traverse_util.unflatten_dict(loaded))
+  return out[0], out[1]

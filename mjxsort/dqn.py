@@ -1,0 +1,192 @@
+"""Double DQN on the executed pixel, its ablations, and the mask net's update.
+
+Targets (y) for a transition (s, a, r, s', terminal):
+  double: y = r + gamma (1 - terminal) Q_target(s', argmax_a' masked Q_online(s', a'))
+  plain:  y = r + gamma (1 - terminal) max_a' Q_target(s', a')
+  none:   y = the label stored when the transition was made (VPG: r + gamma max Q_online(s') if
+          the push changed the scene, else r)
+Truncation is not terminal, so truncated transitions bootstrap. The mask is used for the argmax
+only, never for the target net's evaluation or for Q(s, a) of the stored action.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Literal
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from mjxsort import networks
+from mjxsort.replay import Batch
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentConfig:
+  """Q-learning: discount, targets, loss and optimisers."""
+
+  gamma: float = 0.99
+  """(Final) discount factor, in [0, 1)."""
+  gamma_schedule: bool = False
+  """Grow gamma from 0 to its final value over gamma_schedule_iterations, at target updates."""
+  gamma_schedule_iterations: int = 10000
+  """Length of the gamma schedule."""
+  target: Literal["double", "plain", "none"] = "double"
+  """double: Double DQN; plain: DQN with a target net; none: VPG's labels stored at acting time."""
+  loss: Literal["huber", "mse"] = "huber"
+  """Loss on the executed pixel."""
+  huber_delta: float = 1.0
+  """Huber loss threshold."""
+  target_update_interval: int = 250
+  """Hard target-net update every this many iterations."""
+  learning_rate: float = 1e-3
+  """Q-net SGD learning rate."""
+  momentum: float = 0.9
+  """Q-net SGD momentum."""
+  weight_decay: float = 2e-5
+  """Q-net weight decay (added to the gradient, as PyTorch SGD does)."""
+  grad_clip: float = 10.0
+  """Global-norm gradient clip of the Q-net."""
+  use_mask: bool = True
+  """Train and apply the mask net."""
+  mask_learning_rate: float = 1e-3
+  """Mask-net Adam learning rate."""
+  mask_snapshot: str | None = None
+  """Directory of a checkpoint whose mask net is loaded at the start (None: train from scratch)."""
+
+  def __post_init__(self):
+    if not 0.0 <= self.gamma < 1.0:
+      raise ValueError(f"AgentConfig.gamma must be in [0, 1), got {self.gamma}")
+    for name in ("learning_rate", "mask_learning_rate", "grad_clip", "huber_delta",
+                 "target_update_interval"):
+      if getattr(self, name) <= 0:
+        raise ValueError(f"AgentConfig.{name} must be positive, got {getattr(self, name)}")
+    if self.target not in ("double", "plain", "none"):
+      raise ValueError(f"AgentConfig.target must be double, plain or none, got {self.target!r}")
+    if self.loss not in ("huber", "mse"):
+      raise ValueError(f"AgentConfig.loss must be huber or mse, got {self.loss!r}")
+
+
+@struct.dataclass
+class Learner:
+  q_params: Any
+  target_params: Any
+  mask_params: Any
+  q_opt: Any
+  mask_opt: Any
+  gamma: jax.Array      # () current discount (grows under the schedule)
+  updates: jax.Array    # () int32 gradient steps so far
+
+
+def pick(q_maps: jax.Array, action: jax.Array) -> jax.Array:
+  """Q of the executed action: q_maps (B, H, W, K), action (B, 3) = (r, row, col) -> (B,)."""
+  b = jnp.arange(q_maps.shape[0])
+  return q_maps[b, action[:, 1], action[:, 2], action[:, 0]]
+
+
+def td_loss(config: AgentConfig, prediction, target):
+  if config.loss == "huber":
+    return optax.huber_loss(prediction, target, delta=config.huber_delta)
+  return (prediction - target) ** 2  # as PyTorch's MSELoss
+
+
+class Agent:
+  """The Q-net and mask net with their optimisers; all methods are pure and jittable."""
+
+  def __init__(self, agent: AgentConfig, net: networks.NetConfig, n_rotations: int,
+               mask_threshold: float = 0.14):
+    self.config, self.net_config, self.n_rotations = agent, net, n_rotations
+    self.mask_threshold = mask_threshold
+    self.q_net = networks.make_q_net(net, n_rotations)
+    self.mask_net = networks.make_mask_net(net, n_rotations)
+    self.q_tx = optax.chain(optax.clip_by_global_norm(agent.grad_clip),
+                            optax.add_decayed_weights(agent.weight_decay),
+                            optax.sgd(agent.learning_rate, momentum=agent.momentum))
+    self.mask_tx = optax.adam(agent.mask_learning_rate)
+
+  def init(self, key, map_size: int) -> Learner:
+    kq, km = jax.random.split(key)
+    dummy = jnp.zeros((1, map_size, map_size), jnp.float32)
+    q_params = self.q_net.init(kq, dummy)
+    mask_params = self.mask_net.init(km, dummy)
+    c = self.config
+    gamma0 = 0.0 if c.gamma_schedule else c.gamma
+    return Learner(q_params=q_params, target_params=q_params, mask_params=mask_params,
+                   q_opt=self.q_tx.init(q_params), mask_opt=self.mask_tx.init(mask_params),
+                   gamma=jnp.asarray(gamma0, jnp.float32), updates=jnp.zeros((), jnp.int32))
+
+  # --- forward passes ----------------------------------------------------------------------------
+  def q_maps(self, params, obs):
+    return self.q_net.apply(params, obs)
+
+  def masked_q_maps(self, learner: Learner, obs):
+    """Q-maps with the mask applied (when the mask net is used)."""
+    q = self.q_maps(learner.q_params, obs)
+    if not self.config.use_mask:
+      return q
+    logits = self.mask_net.apply(learner.mask_params, obs)
+    return networks.apply_mask(q, logits, self.mask_threshold)
+
+  def targets(self, learner: Learner, batch: Batch) -> jax.Array:
+    c = self.config
+    if c.target == "none":
+      return batch.label
+    q_target_next = self.q_maps(learner.target_params, batch.next_obs)
+    b = q_target_next.shape[0]
+    if c.target == "double":
+      q_online_next = self.masked_q_maps(learner, batch.next_obs)
+      best = jnp.argmax(q_online_next.reshape(b, -1), axis=1)
+      next_value = q_target_next.reshape(b, -1)[jnp.arange(b), best]
+    else:
+      next_value = jnp.max(q_target_next.reshape(b, -1), axis=1)
+    bootstrap = learner.gamma * (1.0 - batch.terminal.astype(jnp.float32))
+    return batch.reward + bootstrap * next_value
+
+  def stored_label(self, learner: Learner, reward, next_obs, changed, terminal):
+    """VPG's label for target mode "none", computed when the transition is made."""
+    q = self.masked_q_maps(learner, next_obs)
+    best = jnp.max(q.reshape(q.shape[0], -1), axis=1)
+    bootstrap = learner.gamma * (changed & ~terminal).astype(jnp.float32)
+    return reward + bootstrap * best
+
+  # --- update ------------------------------------------------------------------------------------
+  def update(self, learner: Learner, batch: Batch):
+    """One gradient step of the Q-net, then of the mask net, on the same batch."""
+    y = jax.lax.stop_gradient(self.targets(learner, batch))
+
+    def q_loss(params):
+      q_sa = pick(self.q_maps(params, batch.obs), batch.action)
+      return jnp.mean(td_loss(self.config, q_sa, y)), q_sa
+
+    (loss, q_sa), grads = jax.value_and_grad(q_loss, has_aux=True)(learner.q_params)
+    updates, q_opt = self.q_tx.update(grads, learner.q_opt, learner.q_params)
+    q_params = optax.apply_updates(learner.q_params, updates)
+
+    mask_params, mask_opt, mask_loss = learner.mask_params, learner.mask_opt, jnp.zeros(())
+    if self.config.use_mask:
+      def m_loss(params):
+        logits = pick(self.mask_net.apply(params, batch.obs), batch.action)
+        return jnp.mean(optax.sigmoid_binary_cross_entropy(logits, batch.changed.astype(jnp.float32)))
+      mask_loss, mgrads = jax.value_and_grad(m_loss)(learner.mask_params)
+      mupdates, mask_opt = self.mask_tx.update(mgrads, learner.mask_opt, learner.mask_params)
+      mask_params = optax.apply_updates(learner.mask_params, mupdates)
+
+    learner = learner.replace(q_params=q_params, q_opt=q_opt, mask_params=mask_params,
+                              mask_opt=mask_opt, updates=learner.updates + 1)
+    info = dict(loss=loss, mask_loss=mask_loss, td_error=q_sa - y, q_mean=jnp.mean(q_sa),
+                target_mean=jnp.mean(y))
+    return learner, info
+
+  def maybe_update_target(self, learner: Learner, iteration) -> Learner:
+    """Hard target update every target_update_interval iterations; the gamma schedule moves only
+    then, so targets do not shift between target updates."""
+    c = self.config
+    due = (iteration % c.target_update_interval) == 0
+    target = jax.tree.map(lambda t, q: jnp.where(due, q, t), learner.target_params, learner.q_params)
+    gamma = learner.gamma
+    if c.gamma_schedule:
+      scheduled = c.gamma * jnp.minimum(1.0, iteration / c.gamma_schedule_iterations)
+      gamma = jnp.where(due, scheduled, gamma).astype(jnp.float32)
+    return learner.replace(target_params=target, gamma=gamma)

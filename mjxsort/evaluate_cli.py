@@ -1,0 +1,163 @@
+"""`python evaluate.py`: evaluate a policy on the thesis test protocol (or any scene file).
+
+  python evaluate.py --policy RUN_DIR|heuristic|random [--scenes protocol|FILE.json] [--out DIR]
+  python evaluate.py --compare EVAL_A EVAL_B ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+
+import numpy as np
+
+from mjxsort import checkpoint, cli, scenes as sc
+from mjxsort.env.config import EnvConfig
+from mjxsort.evaluation import EvalConfig
+
+
+def build_parser():
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--policy", help="training run directory (config.json + policy.npz), heuristic or random")
+  p.add_argument("--scenes", default="protocol", help="'protocol' (the shipped 40 scenes) or a scene file")
+  p.add_argument("--out", default=None, help="output directory (default: <run>/eval or eval-<policy>)")
+  p.add_argument("--force", action="store_true", help="overwrite an existing output directory")
+  p.add_argument("--plot-episodes", type=int, default=4, help="episodes with Q-value curves and strips")
+  p.add_argument("--video", action="store_true", help="render episode videos (needs an OpenGL backend)")
+  p.add_argument("--compare", nargs="+", metavar="EVAL_DIR", help="one table of several evaluations")
+  cli.add_dataclass_flags(p, EvalConfig, aliases={"adapt_learning_rate": ("--adapt-lr",)})
+  cli.add_dataclass_flags(p, EnvConfig, prefix="env_", skip=("n_cubes", "n_cuboids"),
+                          title="environment (heuristic and random policies only)")
+  return p
+
+
+def compare(dirs) -> str:
+  from mjxsort.evaluation import results_table
+  rows = []
+  for d in dirs:
+    path = os.path.join(d, "results.json") if os.path.isdir(d) else d
+    if os.path.isdir(d) and not os.path.exists(path) and os.path.exists(os.path.join(d, "eval", "results.json")):
+      path = os.path.join(d, "eval", "results.json")
+    if not os.path.exists(path):
+      raise ValueError(f"--compare: no results.json in {d}")
+    with open(path) as f:
+      rows.append((os.path.basename(os.path.normpath(d)), json.load(f)))
+  agent = lambda m, k: (m.get("config", {}).get("agent") or {}).get(k, "-")
+  cols = [("gamma", lambda m: agent(m, "gamma")), ("schedule", lambda m: agent(m, "gamma_schedule")),
+          ("loss", lambda m: agent(m, "loss")), ("target", lambda m: agent(m, "target")),
+          ("UCB c", lambda m: (m.get("config", {}).get("explore") or {}).get("ucb_c", "-"))]
+  return results_table(rows, cols)
+
+
+def main(argv=None):
+  args = build_parser().parse_args(argv)
+  if args.compare:
+    try:
+      print(compare(args.compare))
+    except ValueError as e:
+      print(f"error: {e}", file=sys.stderr)
+      return 2
+    return 0
+  if not args.policy:
+    print("error: give --policy (a run directory, heuristic or random) or --compare", file=sys.stderr)
+    return 2
+  from mjxsort import evaluation as ev
+  try:
+    eval_config = EvalConfig(**cli.overrides_from_args(args, EvalConfig))
+    scene_list = sc.load_scenes(args.scenes)
+    run = q = mask = None
+    if args.policy in ("heuristic", "random"):
+      kind = args.policy
+      base_env = EnvConfig(**cli.overrides_from_args(args, EnvConfig, "env_"))
+      out = args.out or f"eval-{args.policy}"
+    else:
+      kind = "checkpoint"
+      run, q, mask = ev.load_run(args.policy)
+      base_env = run.env
+      out = args.out or os.path.join(args.policy, "eval")
+    if os.path.exists(out) and os.listdir(out) and not args.force:
+      raise ValueError(f"output directory {out} exists and is not empty; pass --force to overwrite")
+    env = ev.env_for_scenes(base_env, scene_list)
+    specs = sc.batch_specs(scene_list, env.config)
+  except (ValueError, checkpoint.CheckpointError) as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
+  os.makedirs(out, exist_ok=True)
+  traces = ev.run_episodes(env, specs, kind, eval_config, run, q, mask)
+  gamma = run.agent.gamma if run else 0.99
+  records = ev.episode_records(scene_list, traces, gamma)
+  overall = ev.compute_metrics(records)
+  subsets = sorted({r["subset"] for r in records})
+  per_subset = {s: ev.compute_metrics([r for r in records if r["subset"] == s]) for s in subsets}
+  config_dict = run.to_dict() if run else {"env": dataclasses.asdict(env.config)}
+  results = dict(overall, per_subset=per_subset, policy=args.policy, scenes=args.scenes,
+                 eval=dataclasses.asdict(eval_config), config=config_dict)
+  name = os.path.basename(os.path.normpath(args.policy))
+  table = ev.results_table([(name, overall)] + [(f"  {s}", m) for s, m in per_subset.items()])
+  with open(os.path.join(out, "results.json"), "w") as f:
+    json.dump(results, f, indent=1)
+  with open(os.path.join(out, "results.md"), "w") as f:
+    f.write(f"# Evaluation of {args.policy} on {args.scenes} ({len(records)} scenes, "
+            f"adapt={eval_config.adapt})\n\n{table}\n")
+  with open(os.path.join(out, "traces.json"), "w") as f:
+    json.dump(records, f)
+  _pictures(out, env, scene_list, records, traces, args.plot_episodes)
+  if args.video:
+    _videos(out, env, scene_list, traces, args.plot_episodes)
+  print(table)
+  print(f"\nwrote {out}/results.md, results.json, traces.json and pictures")
+  return 0
+
+
+def _pictures(out, env, scene_list, records, traces, n_plot):
+  from mjxsort import plots
+  c = env.config
+  counts = np.zeros((c.heightmap_size, c.heightmap_size))
+  orient = np.zeros(c.n_rotations)
+  for r in records:
+    for a in r["actions"]:
+      counts[a[1], a[2]] += 1
+      orient[a[0]] += 1
+  plots.save_action_heatmap(os.path.join(out, "action_heatmap.png"), counts,
+                            "chosen push start pixels (all scenes)")
+  plots.save_orientation_histogram(os.path.join(out, "orientations.png"), orient, c.n_rotations)
+  for i, r in enumerate(records[:n_plot]):
+    plots.save_q_curve(os.path.join(out, f"q_values_{i:02d}.png"), r["predicted_q"], r["true_return"],
+                       f"{r['scene']}: predicted vs true discounted return")
+    k = min(len(r["actions"]), traces["frames"].shape[1])
+    plots.save_strip(os.path.join(out, f"strip_{i:02d}.png"), c, traces["frames"][i][:k].astype(np.float32),
+                     r["actions"][:k])
+
+
+def _videos(out, env, scene_list, traces, n_plot):
+  try:
+    import mujoco
+    renderer = mujoco.Renderer(env.mj_model, 240, 320)
+  except Exception as e:  # noqa: BLE001 - no OpenGL backend here
+    print(f"warning: --video needs an OpenGL backend (MUJOCO_GL=egl): {e}", file=sys.stderr)
+    return
+  import matplotlib.animation as animation
+  import matplotlib.pyplot as plt
+  data = mujoco.MjData(env.mj_model)
+  for i in range(min(n_plot, len(scene_list))):
+    frames = []
+    for t in np.nonzero(traces["valid"][i])[0]:
+      data.qpos[:] = traces["qpos"][i][t]
+      mujoco.mj_forward(env.mj_model, data)
+      renderer.update_scene(data, camera="oblique")
+      frames.append(renderer.render())
+    if not frames:
+      continue
+    fig = plt.figure(figsize=(3.2, 2.4))
+    im = plt.imshow(frames[0])
+    plt.axis("off")
+    anim = animation.FuncAnimation(fig, lambda f: im.set_data(f), frames=frames, interval=400)
+    anim.save(os.path.join(out, f"episode_{i:02d}.gif"), writer="pillow")
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,201 @@
+"""Batched evaluation on a scene set with the thesis' test protocol and metrics.
+
+Every scene runs in parallel (vmap) under the training episode rules, with greedy masked actions,
+no exploration. Test-time adaptation (thesis / VPG): after every push, one SGD step on that push
+for a per-scene copy of the weights (vmapped), which starts from the checkpoint for every scene.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from mjxsort import checkpoint, policies, scenes as sc
+from mjxsort.dqn import Agent, pick, td_loss
+from mjxsort.env.config import EnvConfig
+from mjxsort.env.sorting_env import BinSortEnv
+from mjxsort.exploration import ucb_action
+from mjxsort.training import RunConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+  """Evaluation settings."""
+
+  adapt: bool = True
+  """One gradient step on every executed push, on a per-scene copy of the weights."""
+  adapt_learning_rate: float = 1e-4
+  """Learning rate of the test-time step (thesis: 1e-4)."""
+  seed: int = 0
+  """Seed (random policy, tie-breaking)."""
+  strip_frames: int = 12
+  """Heightmaps kept per episode for the picture strips."""
+
+  def __post_init__(self):
+    if self.adapt_learning_rate <= 0:
+      raise ValueError("EvalConfig.adapt_learning_rate must be positive")
+
+
+def max_episode_steps(config: EnvConfig, n_objects: int) -> int:
+  return config.base_step_limit + config.step_limit_per_sorted * n_objects
+
+
+def env_for_scenes(base: EnvConfig, scene_list) -> BinSortEnv:
+  n_cubes, n_cuboids = sc.slots_needed(scene_list)
+  return BinSortEnv(dataclasses.replace(base, n_cubes=max(n_cubes, 0), n_cuboids=max(n_cuboids, 0)))
+
+
+def load_run(policy_dir: str):
+  """(RunConfig, q_params, mask_params) of a run or checkpoint directory."""
+  cfg_path = os.path.join(policy_dir, "config.json")
+  if not os.path.isdir(policy_dir):
+    raise checkpoint.CheckpointError(f"policy directory {policy_dir} does not exist")
+  if not os.path.exists(cfg_path):
+    raise checkpoint.CheckpointError(f"{policy_dir} has no config.json: not a training run")
+  with open(cfg_path) as f:
+    try:
+      config = RunConfig.from_dict(json.load(f))
+    except (ValueError, TypeError) as e:
+      raise checkpoint.CheckpointError(f"{cfg_path}: {e}") from None
+  agent = Agent(config.agent, config.net, config.env.n_rotations, config.explore.mask_threshold)
+  template = jax.eval_shape(lambda: agent.init(jax.random.PRNGKey(0), config.env.heightmap_size))
+  q, mask = checkpoint.load_policy(os.path.join(policy_dir, "policy.npz"), template.q_params,
+                                   template.mask_params)
+  return config, q, mask
+
+
+def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run: RunConfig | None = None,
+                 q_params=None, mask_params=None):
+  """Runs every scene to its end. kind: "checkpoint", "heuristic" or "random". Returns numpy
+  traces with a leading scene axis and a time axis of max_episode_steps."""
+  c = env.config
+  n_scenes = specs.pos.shape[0]
+  steps = max_episode_steps(c, c.n_objects)
+  gamma = run.agent.gamma if run is not None else 0.99
+  if kind == "checkpoint":
+    agent = Agent(run.agent, run.net, c.n_rotations, run.explore.mask_threshold)
+    tx = optax.sgd(eval_config.adapt_learning_rate)
+  k_frames = eval_config.strip_frames
+
+  def choose(params, state, key):
+    if kind == "heuristic":
+      return policies.heuristic_action(env, state, key), jnp.zeros(())
+    if kind == "random":
+      return policies.random_action(env, state, key), jnp.zeros(())
+    qp, mp = params
+    q = agent.q_net.apply(qp, state.obs[None])[0]
+    if run.agent.use_mask:
+      from mjxsort.networks import apply_mask
+      q = apply_mask(q, agent.mask_net.apply(mp, state.obs[None])[0], run.explore.mask_threshold)
+    # greedy over orientations (UCB with c = 0: no exploration at test time)
+    a = ucb_action(q, jnp.ones(c.n_rotations), 1, 0.0)
+    return a, q[a[1], a[2], a[0]]
+
+  def adapt(params, state, action, nxt):
+    qp, mp = params
+    obs, next_obs = state.obs[None], nxt.obs[None]
+    q_next = agent.q_net.apply(qp, next_obs)[0]
+    if run.agent.use_mask:
+      from mjxsort.networks import apply_mask
+      q_next = apply_mask(q_next, agent.mask_net.apply(mp, next_obs)[0], run.explore.mask_threshold)
+    y = nxt.reward + gamma * (1.0 - nxt.terminal) * jnp.max(q_next)
+    y = jax.lax.stop_gradient(y)
+    gq = jax.grad(lambda p: td_loss(run.agent, pick(agent.q_net.apply(p, obs), action[None])[0], y))(qp)
+    qp = optax.apply_updates(qp, tx.update(gq, tx.init(qp))[0])
+    if run.agent.use_mask:
+      target = nxt.metrics["changed"].astype(jnp.float32)
+      gm = jax.grad(lambda p: optax.sigmoid_binary_cross_entropy(
+          pick(agent.mask_net.apply(p, obs), action[None])[0], target))(mp)
+      mp = optax.apply_updates(mp, tx.update(gm, tx.init(mp))[0])
+    return qp, mp
+
+  def one_scene(spec, key):
+    state = env.reset_to(spec)
+    params = (q_params, mask_params)
+    frames = jnp.zeros((k_frames,) + state.obs.shape, jnp.float16)
+
+    def body(carry, t):
+      state, params, frames, key = carry
+      key, k = jax.random.split(key)
+      done = state.terminal | state.truncated
+      action, q_pred = choose(params, state, k)
+      nxt = env.step(state, action)
+      if kind == "checkpoint" and eval_config.adapt:
+        new_params = adapt(params, state, action, nxt)
+        params = jax.tree.map(lambda a, b: jnp.where(done, a, b), params, new_params)
+      frames = jnp.where(done | (t >= k_frames), frames,
+                         frames.at[jnp.minimum(t, k_frames - 1)].set(state.obs.astype(jnp.float16)))
+      out = dict(valid=~done, action=action, reward=jnp.where(done, 0.0, nxt.reward), q=q_pred,
+                 changed=nxt.metrics["changed"] & ~done, qpos=state.data.qpos)
+      state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state, nxt)
+      return (state, params, frames, key), out
+
+    (final, params, frames, _), trace = jax.lax.scan(body, (state, params, frames, key), jnp.arange(steps))
+    return dict(trace, terminal=final.terminal, truncated=final.truncated, sorted=final.sorted_count,
+                steps=final.step_count, frames=frames, initial_active=state.active)
+
+  keys = jax.random.split(jax.random.PRNGKey(eval_config.seed), n_scenes)
+  out = jax.jit(jax.vmap(one_scene))(specs, keys)
+  return jax.tree.map(np.asarray, out)
+
+
+def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
+  g = np.zeros_like(rewards, dtype=np.float64)
+  acc = 0.0
+  for t in range(len(rewards) - 1, -1, -1):
+    acc = rewards[t] + gamma * acc
+    g[t] = acc
+  return g
+
+
+def compute_metrics(episodes: list[dict]) -> dict:
+  """Thesis metrics from per-episode records {completed, sorted, pushes, changes}.
+  Complete %; G_max mean/std (objects pushed into their goal per scene); Change % (over all
+  pushes); N_A mean/std (pushes, over completed scenes only). std: population (ddof 0)."""
+  if not episodes:
+    raise ValueError("no episodes")
+  completed = np.array([e["completed"] for e in episodes], bool)
+  gmax = np.array([e["sorted"] for e in episodes], float)
+  pushes = np.array([e["pushes"] for e in episodes], float)
+  changes = np.array([e["changes"] for e in episodes], float)
+  na = pushes[completed]
+  return dict(n_scenes=len(episodes), complete_pct=100.0 * completed.mean(),
+              gmax_mean=float(gmax.mean()), gmax_std=float(gmax.std()),
+              change_pct=100.0 * float(changes.sum() / max(pushes.sum(), 1.0)),
+              na_mean=float(na.mean()) if na.size else None,
+              na_std=float(na.std()) if na.size else None)
+
+
+def episode_records(scene_list, traces, gamma: float) -> list[dict]:
+  records = []
+  for i, s in enumerate(scene_list):
+    valid = traces["valid"][i]
+    n = int(valid.sum())
+    rewards = traces["reward"][i][:n]
+    records.append(dict(
+        scene=s.name, subset=s.subset, completed=bool(traces["terminal"][i]),
+        truncated=bool(traces["truncated"][i]), sorted=int(traces["sorted"][i]), pushes=n,
+        changes=int(traces["changed"][i][:n].sum()),
+        actions=traces["action"][i][:n].tolist(), rewards=[float(r) for r in rewards],
+        predicted_q=[float(q) for q in traces["q"][i][:n]],
+        true_return=[float(g) for g in discounted_returns(rewards, gamma)]))
+  return records
+
+
+def results_table(rows: list[tuple[str, dict]], extra_cols=()) -> str:
+  head = ["Model", *[c for c, _ in extra_cols], "Complete %", "G_max mean", "G_max std", "Change %",
+          "N_A mean", "N_A std"]
+  lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+  fmt = lambda v, spec: "-" if v is None else format(v, spec)
+  for name, m in rows:
+    cells = [name, *[str(get(m)) for _, get in extra_cols],
+             fmt(m["complete_pct"], ".1f"), fmt(m["gmax_mean"], ".3f"), fmt(m["gmax_std"], ".2f"),
+             fmt(m["change_pct"], ".1f"), fmt(m["na_mean"], ".1f"), fmt(m["na_std"], ".1f")]
+    lines.append("| " + " | ".join(cells) + " |")
+  return "\n".join(lines)

@@ -1,0 +1,156 @@
+"""Flax models: the Hourglass Q-net and the mask net (no training logic here).
+
+Layout follows the public Hourglass push code: residual blocks with instance norm, a 4-level
+hourglass with residual skip branches, max-pool down, nearest up, and a 7x7 head giving one map per
+push orientation at full resolution. The Q head has no final ReLU, so Q can be negative.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+
+@dataclasses.dataclass(frozen=True)
+class NetConfig:
+  """Architecture of the Q-net and the mask net."""
+
+  q_channels: tuple[int, int, int] = (32, 64, 128)
+  """Q-net channels: front conv, hourglass input, across the hourglass."""
+  mask_channels: tuple[int, int, int] = (16, 32, 64)
+  """Mask-net channels, same roles."""
+  levels: int = 4
+  """Hourglass levels (the map size must be divisible by 2**levels)."""
+  skip_blocks: int = 3
+  """Residual blocks in each skip branch."""
+  latent_blocks: int = 3
+  """Residual blocks at the bottom of the hourglass."""
+  height_scale: float = 0.1
+  """Input normalisation: heights are divided by this (metres)."""
+  compute_dtype: Literal["float32", "bfloat16"] = "float32"
+  """Dtype of convolutions (parameters and norm statistics stay float32)."""
+
+  def __post_init__(self):
+    for name in ("q_channels", "mask_channels"):
+      ch = getattr(self, name)
+      if len(ch) != 3 or any(c < 2 for c in ch):
+        raise ValueError(f"NetConfig.{name} must be 3 channel counts >= 2, got {ch!r}")
+    if self.levels < 1:
+      raise ValueError(f"NetConfig.levels must be >= 1, got {self.levels}")
+
+  @property
+  def dtype(self):
+    return jnp.bfloat16 if self.compute_dtype == "bfloat16" else jnp.float32
+
+
+def _replicate_conv(x, features, kernel, dtype, name=None, kernel_init=nn.initializers.lecun_normal()):
+  pad = kernel // 2
+  if pad:
+    x = jnp.pad(x, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
+  return nn.Conv(features, (kernel, kernel), padding="VALID", dtype=dtype, name=name,
+                 kernel_init=kernel_init)(x)
+
+
+# The head starts near zero: with default init the initial Q-maps span about +-12, and the max over
+# 400k actions in the target is then a large overestimate from the first update on.
+HEAD_INIT = nn.initializers.variance_scaling(1e-3, "fan_in", "truncated_normal")
+
+
+class Norm(nn.Module):
+  """Instance norm with affine parameters; statistics in float32."""
+
+  @nn.compact
+  def __call__(self, x):
+    dtype = x.dtype
+    y = nn.InstanceNorm(epsilon=1e-5, dtype=jnp.float32, use_fast_variance=False)(x.astype(jnp.float32))
+    return y.astype(dtype)
+
+
+class ResidualBlock(nn.Module):
+  features: int
+  dtype: jnp.dtype = jnp.float32
+
+  @nn.compact
+  def __call__(self, x):
+    mid = max(1, self.features // 2)
+    y = nn.relu(Norm()(_replicate_conv(x, mid, 1, self.dtype)))
+    y = nn.relu(Norm()(_replicate_conv(y, mid, 3, self.dtype)))
+    y = Norm()(_replicate_conv(y, self.features, 1, self.dtype))
+    shortcut = x if x.shape[-1] == self.features else _replicate_conv(x, self.features, 1, self.dtype)
+    return nn.relu(Norm()(y + shortcut))
+
+
+class Hourglass(nn.Module):
+  features: int
+  levels: int
+  skip_blocks: int
+  latent_blocks: int
+  dtype: jnp.dtype = jnp.float32
+
+  @nn.compact
+  def __call__(self, x):
+    skip = x
+    for _ in range(self.skip_blocks):
+      skip = ResidualBlock(self.features, self.dtype)(skip)
+    low = nn.max_pool(x, (2, 2), strides=(2, 2))
+    low = ResidualBlock(self.features, self.dtype)(low)
+    if self.levels > 1:
+      low = Hourglass(self.features, self.levels - 1, self.skip_blocks, self.latent_blocks, self.dtype)(low)
+    else:
+      for _ in range(self.latent_blocks):
+        low = ResidualBlock(self.features, self.dtype)(low)
+    low = ResidualBlock(self.features, self.dtype)(low)
+    up = jnp.repeat(jnp.repeat(low, 2, axis=1), 2, axis=2)  # nearest upsampling
+    return skip + up
+
+
+class HourglassNet(nn.Module):
+  """(B, H, W) heights in metres -> (B, H, W, n_outputs) maps (float32)."""
+
+  channels: tuple[int, int, int]
+  n_outputs: int
+  levels: int = 4
+  skip_blocks: int = 3
+  latent_blocks: int = 3
+  height_scale: float = 0.1
+  dtype: jnp.dtype = jnp.float32
+
+  @nn.compact
+  def __call__(self, heights):
+    front, middle, across = self.channels
+    x = (heights.astype(jnp.float32) / self.height_scale)[..., None].astype(self.dtype)
+    x = nn.relu(Norm()(_replicate_conv(x, front, 7, self.dtype)))
+    x = ResidualBlock(front, self.dtype)(x)
+    x = ResidualBlock(middle, self.dtype)(x)
+    x = Hourglass(across, self.levels, self.skip_blocks, self.latent_blocks, self.dtype)(x)
+    return _replicate_conv(x, self.n_outputs, 7, self.dtype, name="head",
+                           kernel_init=HEAD_INIT).astype(jnp.float32)
+
+
+def make_q_net(config: NetConfig, n_rotations: int) -> HourglassNet:
+  return HourglassNet(config.q_channels, n_rotations, config.levels, config.skip_blocks,
+                      config.latent_blocks, config.height_scale, config.dtype)
+
+
+def make_mask_net(config: NetConfig, n_rotations: int) -> HourglassNet:
+  """Outputs logits; sigmoid(logit) is the predicted probability that a push changes the scene."""
+  return HourglassNet(config.mask_channels, n_rotations, config.levels, config.skip_blocks,
+                      config.latent_blocks, config.height_scale, config.dtype)
+
+
+MASKED_Q = -1e9  # Q of actions the mask net predicts to change nothing (finite, unlike -float max)
+
+
+def apply_mask(q: jax.Array, mask_logits: jax.Array, threshold: float) -> jax.Array:
+  """Q of actions whose change probability is below `threshold` set to MASKED_Q."""
+  return jnp.where(jax.nn.sigmoid(mask_logits) < threshold, MASKED_Q, q)
+
+
+def tiny_net_config(**overrides) -> NetConfig:
+  values = dict(q_channels=(4, 8, 8), mask_channels=(4, 4, 4), levels=2, skip_blocks=1, latent_blocks=1)
+  values.update(overrides)
+  return NetConfig(**values)

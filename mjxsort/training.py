@@ -1,0 +1,192 @@
+"""The training run as pure functions: `make_train(config)` gives `init(key) -> TrainState` and
+`run_chunk(state) -> (state, metrics)`, a `lax.scan` over iterations. One iteration: act in
+n_envs scenes (epsilon-greedy near objects / UCB over masked Q), step them with auto-reset, store
+the transitions, and (after learning_starts) do updates_per_iteration Double-DQN + mask updates,
+refresh priorities, and update the target net on schedule.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from mjxsort import exploration, replay as rp
+from mjxsort.dqn import Agent, AgentConfig, Learner, pick
+from mjxsort.env.config import EnvConfig
+from mjxsort.env.sorting_env import BinSortEnv, State
+from mjxsort.env.wrappers import auto_reset_step, live_pool_indices, make_reset_pool, pick_from_pool
+from mjxsort.exploration import ExploreConfig
+from mjxsort.networks import NetConfig
+from mjxsort.replay import Replay, ReplayConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+  """Schedule of the run (thesis: 40,000 iterations, one scene, one update per iteration)."""
+
+  iterations: int = 40000
+  """Training iterations (each: one push in every scene, then the updates)."""
+  n_envs: int = 1
+  """Scenes stepped in parallel per iteration."""
+  updates_per_iteration: int = 1
+  """Gradient steps per iteration (after learning_starts)."""
+  chunk_iterations: int = 500
+  """Iterations per jitted lax.scan chunk, between host-side logging."""
+  checkpoint_interval: int = 5000
+  """Iterations between checkpoints (rounded up to whole chunks)."""
+  reset_pool_size: int = 64
+  """Fresh scenes made at every chunk start; finished episodes continue from one of them."""
+  seed: int = 0
+  """PRNG seed: the whole run is a function of it."""
+
+  def __post_init__(self):
+    for name in ("iterations", "n_envs", "updates_per_iteration", "chunk_iterations",
+                 "checkpoint_interval", "reset_pool_size"):
+      if getattr(self, name) <= 0:
+        raise ValueError(f"TrainConfig.{name} must be positive, got {getattr(self, name)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+  env: EnvConfig = EnvConfig()
+  net: NetConfig = NetConfig()
+  agent: AgentConfig = AgentConfig()
+  replay: ReplayConfig = ReplayConfig()
+  explore: ExploreConfig = ExploreConfig()
+  train: TrainConfig = TrainConfig()
+
+  def to_dict(self) -> dict:
+    return dataclasses.asdict(self)
+
+  @staticmethod
+  def from_dict(d: dict) -> "RunConfig":
+    def build(cls, values):
+      fields = {f.name: f for f in dataclasses.fields(cls)}
+      unknown = set(values) - set(fields)
+      if unknown:
+        raise ValueError(f"unknown {cls.__name__} fields {sorted(unknown)}")
+      out = {}
+      for k, v in values.items():
+        default = fields[k].default
+        out[k] = tuple(v) if isinstance(default, tuple) and v is not None else v
+      return cls(**out)
+    return RunConfig(env=build(EnvConfig, d.get("env", {})), net=build(NetConfig, d.get("net", {})),
+                     agent=build(AgentConfig, d.get("agent", {})),
+                     replay=build(ReplayConfig, d.get("replay", {})),
+                     explore=build(ExploreConfig, d.get("explore", {})),
+                     train=build(TrainConfig, d.get("train", {})))
+
+
+@struct.dataclass
+class TrainState:
+  learner: Learner
+  replay: Replay
+  env_state: State        # batched over n_envs
+  episode_return: jax.Array
+  ucb_counts: jax.Array   # (K,) greedy choices per orientation, starting at 1
+  iteration: jax.Array    # () int32 iterations done
+  key: jax.Array
+
+
+METRIC_KEYS = ("episodes", "completed", "sorted", "episode_return", "episode_length", "pushes",
+               "changes", "loss", "mask_loss", "updates", "q_sum", "q_count", "target_sum")
+
+
+def make_train(config: RunConfig):
+  env = BinSortEnv(config.env)
+  agent = Agent(config.agent, config.net, config.env.n_rotations, config.explore.mask_threshold)
+  tc, ex, rc = config.train, config.explore, config.replay
+  size = config.env.heightmap_size
+  k_rot = config.env.n_rotations
+  n_envs = tc.n_envs
+
+  def init(key) -> TrainState:
+    key, k_learner, k_env = jax.random.split(key, 3)
+    learner = agent.init(k_learner, size)
+    k_pool, k_pick = jax.random.split(k_env)
+    pool = make_reset_pool(env, k_pool, n_envs + tc.reset_pool_size)
+    env_state = pick_from_pool(pool, live_pool_indices(pool, k_pick, n_envs))
+    return TrainState(learner=learner, replay=rp.init_replay(rc, size), env_state=env_state,
+                      episode_return=jnp.zeros(n_envs, jnp.float32),
+                      ucb_counts=jnp.ones(k_rot, jnp.float32),
+                      iteration=jnp.zeros((), jnp.int32), key=key)
+
+  def act(ts: TrainState, key):
+    obs = ts.env_state.obs
+    t = ts.iteration + 1
+    k_rand, k_coin = jax.random.split(key)
+    q = agent.masked_q_maps(ts.learner, obs)
+    greedy = jax.vmap(exploration.ucb_action, (0, None, None, None))(q, ts.ucb_counts, t, ex.ucb_c)
+    rand = jax.vmap(lambda h, k: exploration.random_action(ex, h, k_rot, k))(
+        obs, jax.random.split(k_rand, n_envs))
+    eps = exploration.epsilon(ex, ts.iteration)
+    explore = jax.random.uniform(k_coin, (n_envs,)) < eps
+    action = jnp.where(explore[:, None], rand, greedy)
+    counts = ts.ucb_counts + jnp.sum(jax.nn.one_hot(greedy[:, 0], k_rot) * (~explore)[:, None], 0)
+    q_chosen = pick(q, action)
+    return action, counts, explore, q_chosen, eps
+
+  def learn(learner: Learner, replay: Replay, key):
+    def one(i, carry):
+      learner, replay, sums = carry
+      batch = rp.sample(rc, replay, jax.random.fold_in(key, i))
+      learner, info = agent.update(learner, batch)
+      replay = rp.update_priorities(replay, batch.index, info["td_error"])
+      sums = (sums[0] + info["loss"], sums[1] + info["mask_loss"], sums[2] + jnp.mean(info["target_mean"]))
+      return learner, replay, sums
+    zero = jnp.zeros((), jnp.float32)
+    return jax.lax.fori_loop(0, tc.updates_per_iteration, one, (learner, replay, (zero, zero, zero)))
+
+  def iteration(carry, _):
+    ts, pool = carry
+    key, k_act, k_pool, k_learn = jax.random.split(ts.key, 4)
+    action, counts, explore, q_chosen, eps = act(ts, k_act)
+    pool_index = live_pool_indices(pool, k_pool, n_envs)
+    transition, cont = jax.vmap(lambda s, a, i: auto_reset_step(env, s, a, pool, i))(
+        ts.env_state, action, pool_index)
+    changed = transition.metrics["changed"]
+    if config.agent.target == "none":
+      label = agent.stored_label(ts.learner, transition.reward, transition.obs, changed, transition.terminal)
+    else:
+      label = jnp.zeros(n_envs, jnp.float32)
+    replay = rp.add(ts.replay, ts.env_state.obs, transition.obs, action, transition.reward,
+                    transition.terminal, changed, label)
+    can_learn = (ts.iteration >= ex.learning_starts) & (rp.size(replay) >= rc.batch_size)
+    zero = jnp.zeros((), jnp.float32)
+    learner, replay, (loss, mask_loss, target_sum) = jax.lax.cond(
+        can_learn, lambda: learn(ts.learner, replay, k_learn),
+        lambda: (ts.learner, replay, (zero, zero, zero)))
+    learner = agent.maybe_update_target(learner, ts.iteration + 1)
+
+    done = transition.terminal | transition.truncated
+    ep_return = ts.episode_return + transition.reward
+    greedy = ~explore
+    metrics = dict(
+        episodes=jnp.sum(done), completed=jnp.sum(transition.terminal),
+        sorted=jnp.sum(jnp.where(done, transition.sorted_count, 0)),
+        episode_return=jnp.sum(jnp.where(done, ep_return, 0.0)),
+        episode_length=jnp.sum(jnp.where(done, transition.step_count, 0)),
+        pushes=jnp.asarray(n_envs), changes=jnp.sum(changed),
+        loss=loss, mask_loss=mask_loss, updates=can_learn * tc.updates_per_iteration,
+        q_sum=jnp.sum(jnp.where(greedy, q_chosen, 0.0)), q_count=jnp.sum(greedy),
+        target_sum=target_sum)
+    metrics = {k: jnp.asarray(v, jnp.float32) for k, v in metrics.items()}
+    ts = ts.replace(learner=learner, replay=replay, env_state=cont,
+                    episode_return=jnp.where(done, 0.0, ep_return), ucb_counts=counts,
+                    iteration=ts.iteration + 1, key=key)
+    return (ts, pool), (metrics, eps, learner.gamma)
+
+  def run_chunk(ts: TrainState, length: int):
+    key, k_pool = jax.random.split(ts.key)
+    pool = make_reset_pool(env, k_pool, tc.reset_pool_size)
+    (ts, _), (metrics, eps, gamma) = jax.lax.scan(iteration, (ts.replace(key=key), pool), None, length=length)
+    summary = {k: jnp.sum(v) for k, v in metrics.items()}
+    summary["epsilon"] = eps[-1]
+    summary["gamma"] = gamma[-1]
+    return ts, summary
+
+  return env, agent, init, run_chunk

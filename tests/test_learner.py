@@ -1,0 +1,234 @@
+"""Q-net, masking, targets, replay, exploration and schedules against hand computation."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjxsort import exploration, networks, replay as rp
+from mjxsort.dqn import Agent, AgentConfig, Learner
+from mjxsort.exploration import ExploreConfig
+from mjxsort.networks import NetConfig, tiny_net_config
+from mjxsort.replay import Batch, ReplayConfig
+
+
+def test_q_net_shape_and_negative_values():
+  net = networks.make_q_net(tiny_net_config(), 4)
+  params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 32, 32)))
+  x = jax.random.uniform(jax.random.PRNGKey(1), (3, 32, 32), maxval=0.05)
+  q = net.apply(params, x)
+  chex.assert_shape(q, (3, 32, 32, 4))
+  chex.assert_type(q, jnp.float32)
+  assert float(q.min()) < 0 < float(q.max())  # no final ReLU
+  # instance norm: each image is processed independently of the batch
+  np.testing.assert_allclose(net.apply(params, x[:1]), q[:1], atol=1e-5)
+
+
+def test_thesis_size_q_net_parameter_count():
+  net = networks.make_q_net(NetConfig(), 8)
+  shapes = jax.eval_shape(net.init, jax.random.PRNGKey(0), jnp.zeros((1, 224, 224)))
+  n = sum(int(np.prod(x.shape)) for x in jax.tree.leaves(shapes))
+  assert 1.0e6 < n < 1.6e6, n  # public Hourglass code: ~1.3-1.5M parameters at 32/64/128
+
+
+def test_mask_sets_low_probability_actions_to_large_negative():
+  q = jnp.array([[1.0, -2.0], [3.0, 0.5]])
+  logits = jnp.log(jnp.array([[0.5, 0.1], [0.13, 0.15]]) / (1 - jnp.array([[0.5, 0.1], [0.13, 0.15]])))
+  masked = networks.apply_mask(q, logits, 0.14)
+  np.testing.assert_allclose(masked, [[1.0, networks.MASKED_Q], [networks.MASKED_Q, 0.5]])
+
+
+class FixedAgent(Agent):
+  """Q-maps given by hand: q_params / target_params / mask_params are the maps themselves."""
+
+  def q_maps(self, params, obs):
+    return params
+
+  def masked_q_maps(self, learner, obs):
+    if not self.config.use_mask:
+      return learner.q_params
+    return networks.apply_mask(learner.q_params, learner.mask_params, 0.14)
+
+
+def _hand_learner(online, target, mask_logits, gamma):
+  return Learner(q_params=online, target_params=target, mask_params=mask_logits, q_opt=None,
+                 mask_opt=None, gamma=jnp.asarray(gamma), updates=jnp.zeros((), jnp.int32))
+
+
+def _batch(reward, terminal, label=None):
+  b = len(reward)
+  return Batch(index=jnp.arange(b), obs=jnp.zeros((b, 2, 2)), next_obs=jnp.zeros((b, 2, 2)),
+               action=jnp.zeros((b, 3), jnp.int32), reward=jnp.asarray(reward, jnp.float32),
+               terminal=jnp.asarray(terminal), changed=jnp.ones(b, bool),
+               label=jnp.zeros(b) if label is None else jnp.asarray(label, jnp.float32))
+
+
+def test_double_plain_and_stored_targets_by_hand():
+  # two transitions, maps (B=2, H=2, W=2, K=1)
+  online = jnp.array([[[[5.0], [1.0]], [[2.0], [0.0]]], [[[0.0], [4.0]], [[1.0], [3.0]]]])
+  target = jnp.array([[[[0.5], [7.0]], [[1.5], [2.0]]], [[[9.0], [0.25]], [[1.0], [3.0]]]])
+  # mask hides online's best pixel (0,0) of transition 0: argmax becomes (1,0) with Q 2.0
+  probs = jnp.where(jnp.arange(2)[None, :, None, None] + jnp.arange(2)[None, None, :, None] == 0,
+                    jnp.array([0.01, 0.9])[:, None, None, None], 0.9)
+  logits = jnp.log(probs / (1 - probs))
+  learner = _hand_learner(online, target, logits, 0.9)
+  batch = _batch([1.0, -0.5], [False, False])
+  agent = FixedAgent(AgentConfig(target="double"), tiny_net_config(), 1)
+  # transition 0: masked argmax (1,0) -> target 1.5; transition 1: argmax (0,1) -> target 0.25
+  np.testing.assert_allclose(agent.targets(learner, batch), [1.0 + 0.9 * 1.5, -0.5 + 0.9 * 0.25])
+  plain = FixedAgent(AgentConfig(target="plain"), tiny_net_config(), 1)
+  np.testing.assert_allclose(plain.targets(learner, batch), [1.0 + 0.9 * 7.0, -0.5 + 0.9 * 9.0])
+  none = FixedAgent(AgentConfig(target="none"), tiny_net_config(), 1)
+  np.testing.assert_allclose(none.targets(learner, _batch([1.0, 2.0], [False, False], [3.0, 4.0])), [3.0, 4.0])
+  no_mask = FixedAgent(AgentConfig(target="double", use_mask=False), tiny_net_config(), 1)
+  np.testing.assert_allclose(no_mask.targets(learner, batch), [1.0 + 0.9 * 0.5, -0.5 + 0.9 * 0.25])
+
+
+def test_terminal_does_not_bootstrap_but_truncated_does():
+  q = jnp.full((2, 2, 2, 1), 4.0)
+  learner = _hand_learner(q, q, jnp.zeros_like(q), 0.5)
+  agent = FixedAgent(AgentConfig(), tiny_net_config(), 1)
+  # a truncated transition is stored with terminal=False: it bootstraps
+  np.testing.assert_allclose(agent.targets(learner, _batch([12.0, -0.5], [True, False])), [12.0, -0.5 + 2.0])
+
+
+def test_stored_label_is_vpg_rule():
+  q = jnp.full((2, 2, 2, 1), 4.0)
+  learner = _hand_learner(q, q, jnp.zeros_like(q) + 5.0, 0.5)
+  agent = FixedAgent(AgentConfig(target="none"), tiny_net_config(), 1)
+  label = agent.stored_label(learner, jnp.array([1.0, 1.0]), jnp.zeros((2, 2, 2)),
+                             jnp.array([True, False]), jnp.array([False, False]))
+  np.testing.assert_allclose(label, [1.0 + 0.5 * 4.0, 1.0])  # no change: label is r
+
+
+def test_update_moves_q_of_executed_pixel_towards_target():
+  agent = Agent(AgentConfig(gamma=0.0, learning_rate=1e-2), tiny_net_config(), 4)
+  learner = agent.init(jax.random.PRNGKey(0), 32)
+  obs = jax.random.uniform(jax.random.PRNGKey(1), (15, 32, 32), maxval=0.04)
+  action = jnp.tile(jnp.array([[1, 10, 12]]), (15, 1))
+  batch = Batch(index=jnp.arange(15), obs=obs, next_obs=obs, action=action, reward=jnp.full(15, 2.0),
+                terminal=jnp.zeros(15, bool), changed=jnp.ones(15, bool), label=jnp.zeros(15))
+  update = jax.jit(agent.update)
+  before = float(jnp.mean(agent.q_maps(learner.q_params, obs)[:, 10, 12, 1]))
+  for _ in range(20):
+    learner, info = update(learner, batch)
+  after = float(jnp.mean(agent.q_maps(learner.q_params, obs)[:, 10, 12, 1]))
+  assert abs(after - 2.0) < abs(before - 2.0) * 0.5, (before, after)
+  chex.assert_shape(info["td_error"], (15,))
+  assert int(learner.updates) == 20
+
+
+def test_target_update_and_gamma_schedule():
+  agent = Agent(AgentConfig(gamma=0.99, gamma_schedule=True, gamma_schedule_iterations=1000,
+                            target_update_interval=100), tiny_net_config(), 4)
+  learner = agent.init(jax.random.PRNGKey(0), 32)
+  assert float(learner.gamma) == 0.0
+  learner = learner.replace(q_params=jax.tree.map(lambda x: x + 1.0, learner.q_params))
+  l50 = agent.maybe_update_target(learner, 50)
+  assert float(l50.gamma) == 0.0
+  leaf = lambda p: jax.tree.leaves(p)[0]
+  assert not np.allclose(leaf(l50.target_params), leaf(l50.q_params))
+  l300 = agent.maybe_update_target(learner, 300)
+  assert float(l300.gamma) == pytest.approx(0.99 * 0.3)
+  np.testing.assert_allclose(leaf(l300.target_params), leaf(l300.q_params))
+  assert float(agent.maybe_update_target(learner, 2000).gamma) == pytest.approx(0.99)
+
+
+def test_epsilon_schedule():
+  cfg = ExploreConfig(epsilon_start=0.9, epsilon_end=0.05, epsilon_decay_iterations=20000, learning_starts=800)
+  assert float(exploration.epsilon(cfg, 0)) == 1.0  # explore only before learning starts
+  assert float(exploration.epsilon(cfg, 10000)) == pytest.approx(0.475)
+  assert float(exploration.epsilon(cfg, 20000)) == pytest.approx(0.05)
+  assert float(exploration.epsilon(cfg, 39000)) == pytest.approx(0.05)
+
+
+def test_ucb_picks_rarely_chosen_orientation():
+  q = jnp.zeros((4, 4, 3)).at[1, 2, 0].set(1.0).at[3, 3, 2].set(0.8)
+  counts = jnp.array([100.0, 100.0, 1.0])
+  assert list(np.asarray(exploration.ucb_action(q, counts, 1000, 0.0))) == [0, 1, 2]
+  assert list(np.asarray(exploration.ucb_action(q, counts, 1000, 1.0))) == [2, 3, 3]  # 0.8 + 2.6
+
+
+def test_random_pushes_start_only_near_objects():
+  cfg = ExploreConfig(dilation_kernel_224=34)
+  heights = jnp.zeros((224, 224)).at[100:110, 50:60].set(0.04)
+  region = np.asarray(exploration.near_object_region(cfg, heights))
+  # 34-pixel max-pool, padding 17, trimmed to 224: output i covers input i-17..i+16, so object
+  # rows 100..109 give rows 84..126 and cols 50..59 give cols 34..76
+  rows, cols = np.nonzero(region)
+  assert (rows.min(), rows.max(), cols.min(), cols.max()) == (84, 126, 34, 76)
+  keys = jax.random.split(jax.random.PRNGKey(0), 400)
+  acts = np.asarray(jax.vmap(lambda k: exploration.random_action(cfg, heights, 8, k))(keys))
+  assert region[acts[:, 1], acts[:, 2]].all()
+  assert set(acts[:, 0]) == set(range(8))
+
+
+def _filled(cfg, priorities):
+  r = rp.init_replay(cfg, 2)
+  n = len(priorities)
+  r = rp.add(r, jnp.zeros((n, 2, 2)), jnp.zeros((n, 2, 2)), jnp.zeros((n, 3), jnp.int32),
+             jnp.zeros(n), jnp.zeros(n, bool), jnp.zeros(n, bool), jnp.zeros(n))
+  return r.replace(priority=r.priority.at[:n].set(jnp.asarray(priorities, jnp.float32)))
+
+
+def test_replay_power_law_sampling_frequencies():
+  cfg = ReplayConfig(capacity=8, batch_size=2, newest_in_batch=1)
+  prios = [0.5, 3.0, 0.1, 2.0, 1.0, 0.7, 4.0, 9.0]  # slot 7 is the newest: always in the batch
+  r = _filled(cfg, prios)
+  draws = jax.jit(jax.vmap(lambda k: rp.sample(cfg, r, k).index))(jax.random.split(jax.random.PRNGKey(0), 40000))
+  draws = np.asarray(draws)
+  assert (draws[:, 0] == 7).all()
+  freq = np.bincount(draws[:, 1], minlength=8)[:7] / len(draws)
+  # the other 7 by ascending priority: slots 2,0,5,4,3,1,6 get (2j+1)/49
+  expected = np.zeros(7)
+  for j, slot in enumerate([2, 0, 5, 4, 3, 1, 6]):
+    expected[slot] = (2 * j + 1) / 49
+  sigma = np.sqrt(expected * (1 - expected) / len(draws))
+  assert np.all(np.abs(freq - expected) < 5 * sigma + 1e-4), (freq, expected)
+
+
+def test_replay_schaul_sampling_frequencies():
+  cfg = ReplayConfig(capacity=5, batch_size=1, newest_in_batch=0, prioritization="schaul", schaul_alpha=1.0)
+  r = _filled(cfg, [0.1, 0.4, 0.3, 0.2, 0.5])
+  draws = np.asarray(jax.jit(jax.vmap(lambda k: rp.sample(cfg, r, k).index))(
+      jax.random.split(jax.random.PRNGKey(1), 40000)))[:, 0]
+  freq = np.bincount(draws, minlength=5) / len(draws)
+  ranks = np.array([5, 2, 3, 4, 1])  # 1 = highest priority
+  expected = (1 / ranks) / np.sum(1 / ranks)
+  assert np.all(np.abs(freq - expected) < 5 * np.sqrt(expected * (1 - expected) / len(draws)))
+
+
+def test_replay_batch_is_distinct_and_wraps_around():
+  cfg = ReplayConfig(capacity=6, batch_size=4, newest_in_batch=1)
+  r = rp.init_replay(cfg, 2)
+  for step in range(4):  # 4 adds of 2 = 8 transitions into 6 slots
+    rew = jnp.array([2.0 * step, 2.0 * step + 1])
+    r = rp.add(r, jnp.zeros((2, 2, 2)), jnp.zeros((2, 2, 2)), jnp.zeros((2, 3), jnp.int32), rew,
+               jnp.zeros(2, bool), jnp.zeros(2, bool), jnp.zeros(2))
+  assert int(rp.size(r)) == 6 and int(r.count) == 8
+  np.testing.assert_array_equal(np.asarray(r.reward), [6, 7, 2, 3, 4, 5])  # slots 0, 1 overwritten
+  b = jax.jit(lambda k: rp.sample(cfg, r, k))(jax.random.PRNGKey(3))
+  assert int(b.index[0]) == 1 and float(b.reward[0]) == 7.0  # newest
+  assert len(set(np.asarray(b.index).tolist())) == 4
+
+
+def test_new_transitions_get_max_priority_and_refresh():
+  cfg = ReplayConfig(capacity=4, batch_size=2)
+  r = _filled(cfg, [0.2, 5.0])
+  r = rp.update_priorities(r, jnp.array([1]), jnp.array([-0.3]))
+  np.testing.assert_allclose(np.asarray(r.priority[:2]), [0.2, 0.3])
+  r = rp.add(r, jnp.zeros((1, 2, 2)), jnp.zeros((1, 2, 2)), jnp.zeros((1, 3), jnp.int32), jnp.zeros(1),
+             jnp.zeros(1, bool), jnp.zeros(1, bool), jnp.zeros(1))
+  assert float(r.priority[2]) == pytest.approx(0.3)
+
+
+def test_config_errors():
+  with pytest.raises(ValueError, match="gamma"):
+    AgentConfig(gamma=1.0)
+  with pytest.raises(ValueError, match="target"):
+    AgentConfig(target="triple")
+  with pytest.raises(ValueError, match="batch_size"):
+    ReplayConfig(batch_size=0)
+  with pytest.raises(ValueError, match="ucb_c"):
+    ExploreConfig(ucb_c=-1)
