@@ -26,6 +26,7 @@ def main():
   p.add_argument("--batches", default="1,64,256,1024,4096")
   p.add_argument("--size", type=int, default=224)
   p.add_argument("--rows-per-chunk", type=int, default=0, help="0: pick by batch size")
+  p.add_argument("--split-batch", type=int, default=0, help="batch at which physics and heightmap are timed apart")
   args = p.parse_args()
   explore = exploration.ExploreConfig()
   for batch in (int(b) for b in args.batches.split(",")):
@@ -37,16 +38,17 @@ def main():
     actions = jax.jit(jax.vmap(lambda s, k: exploration.random_action(explore, s.obs, config.n_rotations, k)))(states, keys)
     step = jax.jit(jax.vmap(env.step))
     compile_s, best = timed(step, states, actions, repeats=3)
-    physics = jax.jit(jax.vmap(lambda s, a: env._simulate_push(s.data, *env.push_geometry(s.obs, a))))
-    _, physics_s = timed(physics, states, actions, repeats=3)
-    heightmap = jax.jit(jax.vmap(lambda s: hm.cast_heightmap(config, env.model, s.data)))
-    _, heightmap_s = timed(heightmap, states, repeats=3)
+    physics_s = heightmap_s = float("nan")
+    if batch == args.split_batch:
+      physics = jax.jit(jax.vmap(lambda s, a: env._simulate_push(s.data, *env.push_geometry(s.obs, a))))
+      _, physics_s = timed(physics, states, actions, repeats=3)
+      heightmap = jax.jit(jax.vmap(lambda s: hm.cast_heightmap(config, env.model, s.data)))
+      _, heightmap_s = timed(heightmap, states, repeats=3)
     emit(bench="env_speed", batch=batch, size=args.size, rows_per_chunk=rows,
          substeps=config.push_substeps, pushes_per_s=batch / best, step_ms=best * 1e3,
          physics_ms=physics_s * 1e3, heightmap_ms=heightmap_s * 1e3, compile_s=compile_s,
          config={k: v for k, v in dataclasses.asdict(config).items()
                  if k in ("timestep", "solver_iterations", "push_steps", "settle_steps")})
-    del states, actions, jnp
 
 
 if __name__ == "__main__":

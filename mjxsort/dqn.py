@@ -113,7 +113,8 @@ class Agent:
     mask_params = self.mask_net.init(km, dummy)
     c = self.config
     gamma0 = 0.0 if c.gamma_schedule else c.gamma
-    return Learner(q_params=q_params, target_params=q_params, mask_params=mask_params,
+    # a copy, not the same buffers: the training step donates its input state
+    return Learner(q_params=q_params, target_params=jax.tree.map(jnp.copy, q_params), mask_params=mask_params,
                    q_opt=self.q_tx.init(q_params), mask_opt=self.mask_tx.init(mask_params),
                    gamma=jnp.asarray(gamma0, jnp.float32), updates=jnp.zeros((), jnp.int32))
 
