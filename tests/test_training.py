@@ -1,0 +1,163 @@
+"""Training loop, checkpoints, resume, CLI errors, and the end-to-end learning test."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from mjxsort import checkpoint, presets, train_cli
+from mjxsort.training import make_train
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def small_config(**train):
+  cfg = presets.tiny()
+  values = dict(iterations=20, n_envs=2, chunk_iterations=10, checkpoint_interval=10, reset_pool_size=4)
+  values.update(train)
+  return presets.with_overrides(cfg, dict(train=values, explore=dict(learning_starts=5),
+                                          replay=dict(capacity=64)))
+
+
+def _cli(args):
+  return subprocess.run([sys.executable, "train.py", *args], cwd=ROOT, capture_output=True, text=True)
+
+
+def test_chunk_runs_learns_and_keeps_shapes():
+  cfg = small_config()
+  _, _, init, run_chunk = make_train(cfg)
+  state = jax.jit(init)(jax.random.PRNGKey(0))
+  chunk = jax.jit(run_chunk, static_argnums=1)
+  new, metrics = chunk(state, 10)
+  assert int(new.iteration) == 10
+  # learning starts at iteration 5 and needs a full batch of 15: 2 scenes fill it at iteration 7
+  assert float(metrics["updates"]) == 3
+  assert float(metrics["pushes"]) == 20
+  assert int(new.replay.count) == 20
+  assert jax.tree.structure(new) == jax.tree.structure(state)
+  for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(state)):
+    assert a.shape == b.shape and a.dtype == b.dtype
+  # the greedy orientation counts grow only for greedy choices
+  assert float(new.ucb_counts.sum()) <= 4 + 20
+
+
+def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
+  full = tmp_path / "full"
+  part = tmp_path / "part"
+  common = ["--preset", "tiny", "--iterations", "20", "--n-envs", "2", "--chunk-iterations", "10",
+            "--checkpoint-interval", "10", "--reset-pool-size", "4", "--learning-starts", "5",
+            "--capacity", "64", "--quiet"]
+  assert _cli(common + ["--out-dir", str(full)]).returncode == 0
+  r = _cli(["--preset", "tiny", "--iterations", "10"] + common[4:] + ["--out-dir", str(part)])
+  assert r.returncode == 0, r.stderr
+  r = _cli(["--resume", str(part), "--iterations", "20", "--quiet"])
+  assert r.returncode == 0, r.stderr
+  with np.load(full / "checkpoint" / "state.npz") as a, np.load(part / "checkpoint" / "state.npz") as b:
+    assert a.files == b.files
+    for k in a.files:
+      np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+  rows = [json.loads(line) for line in open(part / "metrics.jsonl")]
+  assert [r["iteration"] for r in rows] == [10, 20]
+
+
+def test_policy_file_roundtrip_and_mismatch_errors(tmp_path):
+  cfg = small_config()
+  _, agent, init, _ = make_train(cfg)
+  state = jax.jit(init)(jax.random.PRNGKey(0))
+  path = str(tmp_path / "policy.npz")
+  checkpoint.save_policy(path, state.learner.q_params, state.learner.mask_params)
+  q, m = checkpoint.load_policy(path, state.learner.q_params, state.learner.mask_params)
+  for a, b in zip(jax.tree.leaves(q), jax.tree.leaves(state.learner.q_params)):
+    np.testing.assert_array_equal(a, b)
+  other = presets.with_overrides(cfg, dict(env=dict(n_rotations=8)))
+  _, _, init8, _ = make_train(other)
+  shapes = jax.eval_shape(init8, jax.random.PRNGKey(0)).learner
+  with pytest.raises(checkpoint.CheckpointError, match="head.*shape"):
+    checkpoint.load_policy(path, shapes.q_params, shapes.mask_params)
+  with pytest.raises(checkpoint.CheckpointError, match="does not exist"):
+    checkpoint.load_policy(str(tmp_path / "nope.npz"), shapes.q_params, shapes.mask_params)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--gamma", "1.0"], "gamma must be in"),
+    (["--gamma", "-0.1"], "gamma must be in"),
+    (["--n-envs", "0"], "n_envs must be positive"),
+    (["--capacity", "-5"], "capacity"),
+    (["--target", "triple"], "invalid choice"),
+    (["--loss", "l1"], "invalid choice"),
+    (["--preset", "huge"], "invalid choice"),
+])
+def test_cli_rejects_invalid_values(args, message):
+  r = _cli(["--preset", "tiny", *args])
+  assert r.returncode != 0
+  assert message in r.stderr, r.stderr
+
+
+def test_cli_never_overwrites_without_force(tmp_path):
+  out = tmp_path / "run"
+  out.mkdir()
+  (out / "keep.txt").write_text("precious")
+  r = _cli(["--preset", "tiny", "--out-dir", str(out)])
+  assert r.returncode == 2 and "exists" in r.stderr
+  assert (out / "keep.txt").read_text() == "precious"
+  r = _cli(["--resume", str(tmp_path / "missing")])
+  assert r.returncode == 2 and "no config.json" in r.stderr
+
+
+def test_cli_flags_map_one_to_one_onto_config():
+  args = train_cli.build_parser().parse_args(
+      ["--gamma", "0.8", "--gamma-schedule", "--loss", "mse", "--ucb-c", "0", "--target", "plain",
+       "--resolution", "64", "--rotations", "4", "--no-mask", "--batch", "7", "--buffer", "100",
+       "--n-envs", "3", "--q-channels", "8,8,8", "--epsilon-start", "0.5"])
+  cfg = train_cli.config_from_args(args)
+  assert (cfg.agent.gamma, cfg.agent.gamma_schedule, cfg.agent.loss, cfg.agent.target) == (0.8, True, "mse", "plain")
+  assert (cfg.explore.ucb_c, cfg.env.heightmap_size, cfg.env.n_rotations) == (0.0, 64, 4)
+  assert (cfg.agent.use_mask, cfg.replay.batch_size, cfg.replay.capacity, cfg.train.n_envs) == (False, 7, 100, 3)
+  assert cfg.net.q_channels == (8, 8, 8) and cfg.explore.epsilon_start == 0.5
+  defaults = train_cli.config_from_args(train_cli.build_parser().parse_args([]))
+  assert defaults == presets.get(presets.DEFAULT_PRESET)
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch):
+  from mjxsort import run as run_mod
+  cfg = small_config(iterations=30)
+  calls = {"n": 0}
+  real_make_train = run_mod.make_train
+
+  def poisoned(config):
+    env, agent, init, run_chunk = real_make_train(config)
+
+    def chunk(state, length):
+      state, m = run_chunk(state, length)
+      calls["n"] += 1
+      return state, dict(m, loss=m["loss"] * jax.numpy.where(state.iteration > 20, np.nan, 1.0))
+    return env, agent, init, chunk
+
+  monkeypatch.setattr(run_mod, "make_train", poisoned)
+  out = str(tmp_path / "run")
+  code = run_mod.train_loop(cfg, out, resume=False, quiet=True, progress_cls=train_cli.Progress,
+                            summarize=train_cli.summarize, warn=lambda c: None)
+  assert code == 3
+  with open(os.path.join(out, "checkpoint", "meta.json")) as f:
+    assert json.load(f)["iteration"] == 20
+
+
+@pytest.mark.slow
+def test_tiny_preset_learns_on_cpu(tmp_path):
+  """`--preset tiny` end to end: objects sorted per episode and the change rate rise clearly
+  between the first and the last chunks (measured: sorted 0.03 -> 0.45, change 0.15 -> 0.55)."""
+  out = tmp_path / "tiny"
+  r = _cli(["--preset", "tiny", "--out-dir", str(out), "--quiet"])
+  assert r.returncode == 0, r.stderr
+  rows = [json.loads(line) for line in open(out / "metrics.jsonl")]
+  first, last = rows[:3], rows[-3:]
+  mean = lambda rs, k: float(np.mean([r[k] or 0.0 for r in rs]))
+  assert mean(last, "objects_sorted") > mean(first, "objects_sorted") + 0.15, rows
+  assert mean(last, "change_rate") > 1.8 * mean(first, "change_rate"), rows
+  assert mean(last, "completion_rate") > mean(first, "completion_rate"), rows
+  assert (out / "learning_curve.png").stat().st_size > 1000
+  assert (out / "policy.npz").exists()
