@@ -71,9 +71,10 @@ def load_run(policy_dir: str):
 
 
 def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run: RunConfig | None = None,
-                 q_params=None, mask_params=None):
+                 q_params=None, mask_params=None, scene_ids=None):
   """Runs every scene to its end. kind: "checkpoint", "heuristic" or "random". Returns numpy
-  traces with a leading scene axis and a time axis of max_episode_steps."""
+  traces with a leading scene axis and a time axis of max_episode_steps. A scene's random stream
+  depends only on its id (default: its index), so a scene gives the same result in any batch."""
   c = env.config
   n_scenes = specs.pos.shape[0]
   steps = max_episode_steps(c, c.n_objects)
@@ -115,7 +116,8 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
       mp = optax.apply_updates(mp, tx.update(gm, tx.init(mp))[0])
     return qp, mp
 
-  def one_scene(spec, key):
+  def one_scene(spec, scene_id):
+    key = jax.random.fold_in(jax.random.PRNGKey(eval_config.seed), scene_id)
     state = env.reset_to(spec)
     params = (q_params, mask_params)
     frames = jnp.zeros((k_frames,) + state.obs.shape, jnp.float16)
@@ -136,12 +138,15 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
       state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state, nxt)
       return (state, params, frames, key), out
 
-    (final, params, frames, _), trace = jax.lax.scan(body, (state, params, frames, key), jnp.arange(steps))
+    (final, adapted, frames, _), trace = jax.lax.scan(body, (state, params, frames, key), jnp.arange(steps))
+    # how far test-time adaptation moved this scene's copy of the weights
+    delta = optax.global_norm(jax.tree.map(lambda a, b: a - b, adapted, params)) if kind == "checkpoint" else 0.0
     return dict(trace, terminal=final.terminal, truncated=final.truncated, sorted=final.sorted_count,
-                steps=final.step_count, frames=frames, initial_active=state.active)
+                steps=final.step_count, frames=frames, initial_active=state.active,
+                adapt_delta=jnp.asarray(delta, jnp.float32))
 
-  keys = jax.random.split(jax.random.PRNGKey(eval_config.seed), n_scenes)
-  out = jax.jit(jax.vmap(one_scene))(specs, keys)
+  ids = jnp.arange(n_scenes) if scene_ids is None else jnp.asarray(scene_ids)
+  out = jax.jit(jax.vmap(one_scene))(specs, ids)
   return jax.tree.map(np.asarray, out)
 
 

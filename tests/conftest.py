@@ -1,7 +1,11 @@
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
+# A persistent compilation cache: the CLI tests start several processes that compile the same
+# programs; the cache is inherited by them through the environment.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", "/tmp/mjxsort-test-jax-cache")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 import functools  # noqa: E402
 

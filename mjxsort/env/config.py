@@ -74,7 +74,8 @@ class EnvConfig:
   heightmap_size: int = 224
   """Heightmap resolution (square), pixels per side."""
   ray_rows_per_chunk: int = 28
-  """Heightmap rows cast at once; fewer rows need less memory for large batches."""
+  """Heightmap rows cast at once (the largest divisor of the map size up to this); fewer rows need
+  less memory for large batches."""
   ray_origin_height: float = 0.5
   """Height from which the vertical rays are cast."""
 
@@ -113,9 +114,6 @@ class EnvConfig:
         raise ValueError(f"EnvConfig.{name} must be >= 0, got {getattr(self, name)!r}")
     if self.n_cubes + self.n_cuboids == 0:
       raise ValueError("EnvConfig needs at least one object slot (n_cubes + n_cuboids > 0)")
-    if self.heightmap_size % self.ray_rows_per_chunk:
-      raise ValueError(f"EnvConfig.ray_rows_per_chunk ({self.ray_rows_per_chunk}) must divide "
-                       f"heightmap_size ({self.heightmap_size})")
     if 2 * self.goal_region_width >= self.workspace_size:
       raise ValueError("EnvConfig.goal_region_width must be less than half the workspace")
 
@@ -151,6 +149,11 @@ class EnvConfig:
   def window_half_pixels(self) -> int:
     """Half width of the push-height window in pixels (finger half width, at least one pixel)."""
     return max(1, int(math.ceil(self.finger_width / 2 / self.pixel_size)))
+
+  @property
+  def rows_per_chunk(self) -> int:
+    n = self.heightmap_size
+    return max(d for d in range(1, min(self.ray_rows_per_chunk, n) + 1) if n % d == 0)
 
   @property
   def push_substeps(self) -> int:

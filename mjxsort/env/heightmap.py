@@ -39,7 +39,7 @@ def cast_heightmap(config: EnvConfig, model: mjx.Model, data: mjx.Data):
   in chunks of rows to bound memory when this is vmapped over many scenes.
   """
   xs, ys = pixel_centres(config)
-  n, rows = config.heightmap_size, config.ray_rows_per_chunk
+  n, rows = config.heightmap_size, config.rows_per_chunk
   origin_z = config.ray_origin_height
   down = jnp.array([0.0, 0.0, -1.0])
 

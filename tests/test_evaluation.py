@@ -1,0 +1,135 @@
+"""Thesis metrics, the evaluate.py CLI with reference policies, adaptation, batching, errors."""
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from mjxsort import evaluation as ev, presets, scenes as sc
+from mjxsort.evaluation import EvalConfig
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY_ENV_FLAGS = ["--env-heightmap-size", "32", "--env-n-rotations", "4", "--env-timestep", "0.01",
+                  "--env-descend-steps", "3", "--env-push-steps", "20", "--env-lift-steps", "3",
+                  "--env-settle-steps", "8", "--env-reset-settle-steps", "40"]
+
+
+def test_metrics_from_hand_made_traces():
+  episodes = [dict(completed=True, sorted=6, pushes=20, changes=19),
+              dict(completed=True, sorted=6, pushes=30, changes=27),
+              dict(completed=False, sorted=4, pushes=66, changes=50),
+              dict(completed=False, sorted=5, pushes=8, changes=2)]
+  m = ev.compute_metrics(episodes)
+  assert m["complete_pct"] == 50.0
+  assert m["gmax_mean"] == pytest.approx(5.25)
+  assert m["gmax_std"] == pytest.approx(np.sqrt((0.75 ** 2 * 2 + 1.25 ** 2 + 0.25 ** 2) / 4))
+  assert m["change_pct"] == pytest.approx(100 * 98 / 124)
+  assert m["na_mean"] == 25.0 and m["na_std"] == 5.0  # completed scenes only
+  none = ev.compute_metrics([dict(completed=False, sorted=0, pushes=6, changes=0)])
+  assert none["na_mean"] is None and none["complete_pct"] == 0.0
+
+
+def test_discounted_return_by_hand():
+  np.testing.assert_allclose(ev.discounted_returns(np.array([-0.5, 2.0, 12.0]), 0.5),
+                             [-0.5 + 0.5 * 2 + 0.25 * 12, 2 + 0.5 * 12, 12])
+
+
+def _tiny_protocol(tmp_path, n=4):
+  scenes = [s for s in sc.load_scenes("protocol") if s.subset == "training"][:n]
+  doc = sc.scenes_to_doc([sc.Scene(s.name, s.objects[:2] + s.objects[3:4], s.subset) for s in scenes])
+  path = tmp_path / "tiny.json"
+  path.write_text(json.dumps(doc))
+  return path
+
+
+def _evaluate(args):
+  return subprocess.run([sys.executable, "evaluate.py", *args], cwd=ROOT, capture_output=True, text=True)
+
+
+def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
+  scenes = _tiny_protocol(tmp_path)
+  results = {}
+  for policy in ("heuristic", "random"):
+    out = tmp_path / policy
+    r = _evaluate(["--policy", policy, "--scenes", str(scenes), "--out", str(out), *TINY_ENV_FLAGS])
+    assert r.returncode == 0, r.stderr
+    results[policy] = json.loads((out / "results.json").read_text())
+    assert "| Complete %" in (out / "results.md").read_text()
+    for picture in ("action_heatmap.png", "orientations.png", "q_values_00.png", "strip_00.png"):
+      assert (out / picture).stat().st_size > 1000
+  assert results["heuristic"]["complete_pct"] >= 75, results["heuristic"]
+  assert results["random"]["complete_pct"] <= 25, results["random"]
+  for key in ("complete_pct", "gmax_mean", "gmax_std", "change_pct", "na_mean", "na_std",
+              "per_subset", "n_scenes", "config"):
+    assert key in results["heuristic"]
+  r = _evaluate(["--compare", str(tmp_path / "heuristic"), str(tmp_path / "random")])
+  assert r.returncode == 0 and "heuristic" in r.stdout and "random" in r.stdout
+  r = _evaluate(["--policy", "heuristic", "--scenes", str(scenes), "--out", str(tmp_path / "heuristic"),
+                 *TINY_ENV_FLAGS])
+  assert r.returncode == 2 and "exists" in r.stderr  # nothing is overwritten without --force
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+  out = tmp_path_factory.mktemp("ckpt") / "run"
+  r = subprocess.run([sys.executable, "train.py", "--preset", "tiny", "--iterations", "20",
+                      "--n-envs", "2", "--chunk-iterations", "10", "--learning-starts", "5",
+                      "--reset-pool-size", "4", "--capacity", "64", "--out-dir", str(out), "--quiet"],
+                     cwd=ROOT, capture_output=True, text=True)
+  assert r.returncode == 0, r.stderr
+  return out
+
+
+def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_checkpoint):
+  digest = hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest()
+  run, q, mask = ev.load_run(str(tiny_checkpoint))
+  scene_list = sc.load_scenes(_tiny_protocol(tmp_path, 2))
+  env = ev.env_for_scenes(run.env, scene_list)
+  specs = sc.batch_specs(scene_list, env.config)
+  adapted = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=True), run, q, mask)
+  frozen = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, q, mask)
+  assert np.all(adapted["adapt_delta"] > 0)
+  assert np.all(frozen["adapt_delta"] == 0)
+  assert hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest() == digest
+  # and through the CLI
+  r = _evaluate(["--policy", str(tiny_checkpoint), "--scenes", str(_tiny_protocol(tmp_path, 2)),
+                 "--out", str(tmp_path / "e")])
+  assert r.returncode == 0, r.stderr
+  assert hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest() == digest
+
+
+def test_batch_gives_same_results_as_one_by_one(tmp_path):
+  scene_list = sc.load_scenes(_tiny_protocol(tmp_path, 3))
+  base = presets.tiny().env
+  env = ev.env_for_scenes(base, scene_list)
+  specs = sc.batch_specs(scene_list, env.config)
+  cfg = EvalConfig()
+  batch = ev.run_episodes(env, specs, "heuristic", cfg)
+  for i in range(3):
+    one = ev.run_episodes(env, jax.tree.map(lambda x: x[i:i + 1], specs), "heuristic", cfg, scene_ids=[i])
+    assert int(one["steps"][0]) == int(batch["steps"][i])
+    assert bool(one["terminal"][0]) == bool(batch["terminal"][i])
+    np.testing.assert_array_equal(one["action"][0], batch["action"][i])
+
+
+def test_evaluate_errors(tmp_path, tiny_checkpoint):
+  r = _evaluate(["--policy", str(tmp_path / "missing")])
+  assert r.returncode == 2 and "does not exist" in r.stderr
+  bad_scenes = tmp_path / "bad.json"
+  bad_scenes.write_text('{"format": "mjxsort-scenes/1", "scenes": [{"name": "x", "objects": [{"type": "ball", "x": 0, "y": 0}]}]}')
+  r = _evaluate(["--policy", "heuristic", "--scenes", str(bad_scenes), "--out", str(tmp_path / "o")])
+  assert r.returncode == 2 and "scene 'x'" in r.stderr and "type" in r.stderr
+  # a checkpoint whose config no longer matches its weights (other rotation count)
+  broken = tmp_path / "broken"
+  broken.mkdir()
+  cfg = json.loads((tiny_checkpoint / "config.json").read_text())
+  cfg["env"]["n_rotations"] = 8
+  (broken / "config.json").write_text(json.dumps(cfg))
+  (broken / "policy.npz").write_bytes((tiny_checkpoint / "policy.npz").read_bytes())
+  r = _evaluate(["--policy", str(broken), "--out", str(tmp_path / "o2")])
+  assert r.returncode == 2 and "shape" in r.stderr
