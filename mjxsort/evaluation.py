@@ -2,7 +2,9 @@
 
 Every scene runs in parallel (vmap) under the training episode rules, with greedy masked actions,
 no exploration. Test-time adaptation (thesis / VPG): after every push, one SGD step on that push
-for a per-scene copy of the weights (vmapped), which starts from the checkpoint for every scene.
+for a per-scene copy of the weights (vmapped), which starts from the checkpoint for every scene:
+the Q-net towards r + gamma (1 - terminal) max masked Q(s') of the scene's own weights (the
+checkpoint has no target net to spare), the mask net towards the push's change flag.
 """
 
 from __future__ import annotations

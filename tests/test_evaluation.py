@@ -39,9 +39,11 @@ def test_discounted_return_by_hand():
                              [-0.5 + 0.5 * 2 + 0.25 * 12, 2 + 0.5 * 12, 12])
 
 
-def _tiny_protocol(tmp_path, n=4):
+def _tiny_protocol(tmp_path, n=4, objects=slice(0, 3)):
+  """The first n training-like protocol scenes, cut down to a few objects (2 cubes, 1 cuboid)."""
   scenes = [s for s in sc.load_scenes("protocol") if s.subset == "training"][:n]
-  doc = sc.scenes_to_doc([sc.Scene(s.name, s.objects[:2] + s.objects[3:4], s.subset) for s in scenes])
+  doc = sc.scenes_to_doc([sc.Scene(s.name, (s.objects[:2] + s.objects[3:4])[objects], s.subset)
+                          for s in scenes])
   path = tmp_path / "tiny.json"
   path.write_text(json.dumps(doc))
   return path
@@ -77,9 +79,11 @@ def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
   out = tmp_path_factory.mktemp("ckpt") / "run"
-  r = subprocess.run([sys.executable, "train.py", "--preset", "tiny", "--iterations", "20",
-                      "--n-envs", "2", "--chunk-iterations", "10", "--learning-starts", "5",
-                      "--reset-pool-size", "4", "--capacity", "64", "--out-dir", str(out), "--quiet"],
+  # the same flags as the training tests, so that the compiled program comes from the cache
+  flags = ["--preset", "tiny", "--n-envs", "2", "--chunk-iterations", "10", "--checkpoint-interval",
+           "10", "--reset-pool-size", "4", "--learning-starts", "5", "--capacity", "64", "--quiet",
+           "--iterations", "20"]
+  r = subprocess.run([sys.executable, "train.py", *flags, "--out-dir", str(out)],
                      cwd=ROOT, capture_output=True, text=True)
   assert r.returncode == 0, r.stderr
   return out
@@ -88,7 +92,8 @@ def tiny_checkpoint(tmp_path_factory):
 def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_checkpoint):
   digest = hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest()
   run, q, mask = ev.load_run(str(tiny_checkpoint))
-  scene_list = sc.load_scenes(_tiny_protocol(tmp_path, 2))
+  scene_list = [sc.Scene(f"s{i}", (sc.SceneObject("cube", 0.02 * i, 0.05), sc.SceneObject("cuboid", 0.0, -0.05, 0.5)))
+                for i in range(2)]  # nothing starts inside its goal region
   env = ev.env_for_scenes(run.env, scene_list)
   specs = sc.batch_specs(scene_list, env.config)
   adapted = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=True), run, q, mask)
@@ -97,8 +102,9 @@ def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_chec
   assert np.all(frozen["adapt_delta"] == 0)
   assert hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest() == digest
   # and through the CLI
-  r = _evaluate(["--policy", str(tiny_checkpoint), "--scenes", str(_tiny_protocol(tmp_path, 2)),
-                 "--out", str(tmp_path / "e")])
+  scene_file = tmp_path / "two.json"
+  scene_file.write_text(json.dumps(sc.scenes_to_doc(scene_list)))
+  r = _evaluate(["--policy", str(tiny_checkpoint), "--scenes", str(scene_file), "--out", str(tmp_path / "e")])
   assert r.returncode == 0, r.stderr
   assert hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest() == digest
 

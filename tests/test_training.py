@@ -27,19 +27,30 @@ def _cli(args):
   return subprocess.run([sys.executable, "train.py", *args], cwd=ROOT, capture_output=True, text=True)
 
 
+SMALL_FLAGS = ["--preset", "tiny", "--n-envs", "2", "--chunk-iterations", "10",
+               "--checkpoint-interval", "10", "--reset-pool-size", "4", "--learning-starts", "5",
+               "--capacity", "64", "--quiet"]
+
+
+def test_small_flags_are_small_config():
+  args = train_cli.build_parser().parse_args(SMALL_FLAGS + ["--iterations", "20"])
+  assert train_cli.config_from_args(args) == small_config()
+
+
 def test_chunk_runs_learns_and_keeps_shapes():
   cfg = small_config()
   _, _, init, run_chunk = make_train(cfg)
   state = jax.jit(init)(jax.random.PRNGKey(0))
-  chunk = jax.jit(run_chunk, static_argnums=1)
+  chunk = jax.jit(run_chunk, static_argnums=1, donate_argnums=0)
+  shapes = jax.eval_shape(lambda: state)
   new, metrics = chunk(state, 10)
   assert int(new.iteration) == 10
   # learning starts at iteration 5 and needs a full batch of 15: 2 scenes fill it at iteration 7
   assert float(metrics["updates"]) == 3
   assert float(metrics["pushes"]) == 20
   assert int(new.replay.count) == 20
-  assert jax.tree.structure(new) == jax.tree.structure(state)
-  for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(state)):
+  assert jax.tree.structure(new) == jax.tree.structure(shapes)
+  for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(shapes)):
     assert a.shape == b.shape and a.dtype == b.dtype
   # the greedy orientation counts grow only for greedy choices
   assert float(new.ucb_counts.sum()) <= 4 + 20
@@ -48,11 +59,8 @@ def test_chunk_runs_learns_and_keeps_shapes():
 def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
   full = tmp_path / "full"
   part = tmp_path / "part"
-  common = ["--preset", "tiny", "--iterations", "20", "--n-envs", "2", "--chunk-iterations", "10",
-            "--checkpoint-interval", "10", "--reset-pool-size", "4", "--learning-starts", "5",
-            "--capacity", "64", "--quiet"]
-  assert _cli(common + ["--out-dir", str(full)]).returncode == 0
-  r = _cli(["--preset", "tiny", "--iterations", "10"] + common[4:] + ["--out-dir", str(part)])
+  assert _cli(SMALL_FLAGS + ["--iterations", "20", "--out-dir", str(full)]).returncode == 0
+  r = _cli(SMALL_FLAGS + ["--iterations", "10", "--out-dir", str(part)])
   assert r.returncode == 0, r.stderr
   r = _cli(["--resume", str(part), "--iterations", "20", "--quiet"])
   assert r.returncode == 0, r.stderr
@@ -122,28 +130,22 @@ def test_cli_flags_map_one_to_one_onto_config():
   assert defaults == presets.get(presets.DEFAULT_PRESET)
 
 
-def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch):
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
   from mjxsort import run as run_mod
   cfg = small_config(iterations=30)
-  calls = {"n": 0}
-  real_make_train = run_mod.make_train
 
-  def poisoned(config):
-    env, agent, init, run_chunk = real_make_train(config)
+  def poisoned(raw, iteration, wall):  # the loss of the third chunk comes back NaN
+    row = train_cli.summarize(raw, iteration, wall)
+    return dict(row, loss=float("nan")) if iteration > 20 else row
 
-    def chunk(state, length):
-      state, m = run_chunk(state, length)
-      calls["n"] += 1
-      return state, dict(m, loss=m["loss"] * jax.numpy.where(state.iteration > 20, np.nan, 1.0))
-    return env, agent, init, chunk
-
-  monkeypatch.setattr(run_mod, "make_train", poisoned)
   out = str(tmp_path / "run")
   code = run_mod.train_loop(cfg, out, resume=False, quiet=True, progress_cls=train_cli.Progress,
-                            summarize=train_cli.summarize, warn=lambda c: None)
+                            summarize=poisoned, warn=lambda c: None)
   assert code == 3
   with open(os.path.join(out, "checkpoint", "meta.json")) as f:
     assert json.load(f)["iteration"] == 20
+  rows = [json.loads(line) for line in open(os.path.join(out, "metrics.jsonl"))]
+  assert [r["iteration"] for r in rows] == [10, 20]
 
 
 @pytest.mark.slow

@@ -31,16 +31,12 @@ def pick_from_pool(pool: State, index) -> State:
   return jax.tree.map(lambda x: x[index], pool)
 
 
-def _pick(pool: State, index):
-  return jax.tree.map(lambda x: x[index], pool)
-
-
 def auto_reset_step(env: BinSortEnv, state: State, action, pool: State, pool_index) -> tuple[State, State]:
   """Steps one scene. Returns (transition, continuation): `transition` is the stepped state with
   the true next observation, reward and flags; `continuation` is the same state, or a pool scene
   (index `pool_index`) when the episode ended."""
   transition = env.step(state, action)
   done = transition.terminal | transition.truncated
-  fresh = _pick(pool, pool_index)
+  fresh = pick_from_pool(pool, pool_index)
   continuation = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, transition)
   return transition, continuation
