@@ -208,10 +208,8 @@ def _challenging(config: EnvConfig) -> list[Scene]:
              cuboid(-g, -0.1, math.pi / 2), cuboid(-g, 0.0, math.pi / 2), cuboid(-g, 0.1, math.pi / 2))
   column = tuple(SceneObject(t, 0.0, -0.125 + i * 0.05, 0.0)
                  for i, t in enumerate(["cuboid", "cube", "cuboid", "cube", "cuboid", "cube"]))
-  row_pitch = (c + lx) / 2 + gap
   mixed_row = tuple(SceneObject(t, -0.11 + i * 0.044, 0.0, math.pi / 2 if t == "cuboid" else 0.0)
                     for i, t in enumerate(["cuboid", "cube", "cuboid", "cube", "cuboid", "cube"]))
-  del row_pitch
   by_walls = (cube(0.06, 0.17), cube(-0.06, -0.17), cube(0.0, 0.17), cuboid(-0.06, 0.17),
               cuboid(0.06, -0.17), cuboid(0.0, -0.17))
   return [Scene("challenge_packed", packed, "challenging"),

@@ -67,10 +67,8 @@ def changed_pixels(config: EnvConfig, before: jax.Array, after: jax.Array) -> ja
 def push_height(config: EnvConfig, heights: jax.Array, row, col) -> jax.Array:
   """VPG rule: the maximum height within a finger-width window around (row, col)."""
   k = config.window_half_pixels
-  n = config.heightmap_size
   padded = jnp.pad(heights, k)  # zero padding: outside the map is table level
   window = jax.lax.dynamic_slice(padded, (row, col), (2 * k + 1, 2 * k + 1))
-  del n
   return jnp.max(window)
 
 
