@@ -23,6 +23,7 @@ from mjxsort.dqn import Agent, pick, td_loss
 from mjxsort.env.config import EnvConfig
 from mjxsort.env.sorting_env import BinSortEnv
 from mjxsort.exploration import ucb_action
+from mjxsort.networks import apply_mask
 from mjxsort.training import RunConfig
 
 
@@ -94,7 +95,6 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
     qp, mp = params
     q = agent.q_net.apply(qp, state.obs[None])[0]
     if run.agent.use_mask:
-      from mjxsort.networks import apply_mask
       q = apply_mask(q, agent.mask_net.apply(mp, state.obs[None])[0], run.explore.mask_threshold)
     # greedy over orientations (UCB with c = 0: no exploration at test time)
     a = ucb_action(q, jnp.ones(c.n_rotations), 1, 0.0)
@@ -105,7 +105,6 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
     obs, next_obs = state.obs[None], nxt.obs[None]
     q_next = agent.q_net.apply(qp, next_obs)[0]
     if run.agent.use_mask:
-      from mjxsort.networks import apply_mask
       q_next = apply_mask(q_next, agent.mask_net.apply(mp, next_obs)[0], run.explore.mask_threshold)
     y = nxt.reward + gamma * (1.0 - nxt.terminal) * jnp.max(q_next)
     y = jax.lax.stop_gradient(y)
