@@ -1,6 +1,7 @@
-"""Full training iteration speed (act + env step + store + sample + update), compile time included.
+"""Full training iteration speed (act + env step + store + sample + update), compile time included,
+and with --breakdown the time of each part of an iteration measured on its own.
 
-  python bench/train_speed.py [--n-envs 1,16,64] [--updates 1] [--chunk 50] [--dtype float32]
+  python bench/train_speed.py [--n-envs 1,16,64] [--updates 1] [--chunk 50] [--dtype float32] [--breakdown]
 """
 
 import argparse
@@ -13,8 +14,12 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import jax  # noqa: E402
 
-from common import emit  # noqa: E402
-from mjxsort import presets  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from common import emit, timed  # noqa: E402
+from mjxsort import exploration, presets, replay as rp  # noqa: E402
+from mjxsort.env import heightmap as hm  # noqa: E402
+from mjxsort.env.wrappers import make_reset_pool  # noqa: E402
 from mjxsort.training import make_train  # noqa: E402
 
 
@@ -25,6 +30,7 @@ def main():
   p.add_argument("--chunk", type=int, default=50)
   p.add_argument("--dtype", default="float32")
   p.add_argument("--preset", default="thesis")
+  p.add_argument("--breakdown", action="store_true", help="also time acting, physics, heightmap, replay and update apart")
   args = p.parse_args()
   for n_envs in (int(x) for x in args.n_envs.split(",")):
     base = presets.get(args.preset)
@@ -34,7 +40,7 @@ def main():
         explore=dict(learning_starts=0),
         train=dict(n_envs=n_envs, updates_per_iteration=args.updates, chunk_iterations=args.chunk,
                    reset_pool_size=max(64, n_envs))))
-    _, _, init, run_chunk = make_train(config)
+    env, agent, init, run_chunk = make_train(config)
     state = jax.jit(init)(jax.random.PRNGKey(0))
     # fill the replay past one batch first so that every timed iteration updates
     chunk = jax.jit(run_chunk, static_argnums=1, donate_argnums=0)
@@ -50,6 +56,44 @@ def main():
     emit(bench="train_speed", n_envs=n_envs, updates_per_iteration=args.updates, dtype=args.dtype,
          iteration_ms=per_it * 1e3, pushes_per_s=n_envs / per_it, updates_per_s=args.updates / per_it,
          compile_s=first - per_chunk, updates_in_chunk=float(m["updates"]))
+    if args.breakdown:
+      emit(bench="train_breakdown", n_envs=n_envs, dtype=args.dtype, iteration_ms=per_it * 1e3,
+           **breakdown(config, env, agent, state))
+
+
+def breakdown(config, env, agent, state):
+  """Milliseconds per iteration of each part, each jitted and timed alone on the run's own state."""
+  ex, rc, tc = config.explore, config.replay, config.train
+  k = config.env.n_rotations
+  s = state.env_state
+  act = jax.jit(lambda l, o: jax.vmap(exploration.ucb_action, (0, None, None, None))(
+      agent.masked_q_maps(l, o), state.ucb_counts, 100, ex.ucb_c))
+  _, act_s = timed(act, state.learner, s.obs)
+  actions = act(state.learner, s.obs)
+  physics = jax.jit(jax.vmap(lambda st, a: env._simulate_push(st.data, *env.push_geometry(st.obs, a))))
+  _, physics_s = timed(physics, s, actions, repeats=3)
+  heightmap = jax.jit(jax.vmap(lambda st: hm.cast_heightmap(config.env, env.model, st.data)))
+  _, heightmap_s = timed(heightmap, s, repeats=3)
+  step = jax.jit(jax.vmap(env.step))
+  _, step_s = timed(step, s, actions, repeats=3)
+
+  def replay_part(replay, key):
+    replay = rp.add(replay, s.obs, s.obs, actions, jnp.zeros(tc.n_envs), jnp.zeros(tc.n_envs, bool),
+                    jnp.ones(tc.n_envs, bool), jnp.zeros(tc.n_envs))
+    batch = rp.sample(rc, replay, key)
+    return rp.update_priorities(replay, batch.index, jnp.ones(rc.batch_size)), batch
+  replay_fn = jax.jit(replay_part)
+  _, replay_s = timed(replay_fn, state.replay, jax.random.PRNGKey(0))
+  _, batch = replay_fn(state.replay, jax.random.PRNGKey(0))
+  update = jax.jit(agent.update)
+  _, update_s = timed(update, state.learner, batch)
+  pool = jax.jit(lambda key: make_reset_pool(env, key, tc.reset_pool_size))
+  _, pool_s = timed(pool, jax.random.PRNGKey(1), repeats=2)
+  ms = lambda x: x * 1e3
+  return dict(act_ms=ms(act_s), env_step_ms=ms(step_s), physics_ms=ms(physics_s),
+              heightmap_ms=ms(heightmap_s), replay_ms=ms(replay_s),
+              update_ms=ms(update_s) * tc.updates_per_iteration,
+              reset_pool_ms_per_iteration=ms(pool_s) / tc.chunk_iterations)
 
 
 if __name__ == "__main__":

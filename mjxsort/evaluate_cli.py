@@ -14,9 +14,13 @@ import sys
 
 import numpy as np
 
-from mjxsort import checkpoint, cli, scenes as sc
-from mjxsort.env.config import EnvConfig
-from mjxsort.evaluation import EvalConfig
+# MuJoCo picks its OpenGL backend when it is first imported: headless machines need EGL.
+if "--video" in sys.argv and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+  os.environ["MUJOCO_GL"] = "egl"
+
+from mjxsort import checkpoint, cli, scenes as sc  # noqa: E402
+from mjxsort.env.config import EnvConfig  # noqa: E402
+from mjxsort.evaluation import EvalConfig  # noqa: E402
 
 
 def build_parser():
@@ -137,7 +141,8 @@ def _videos(out, env, scene_list, traces, n_plot):
     import mujoco
     renderer = mujoco.Renderer(env.mj_model, 240, 320)
   except Exception as e:  # noqa: BLE001 - no OpenGL backend here
-    print(f"warning: --video needs an OpenGL backend (MUJOCO_GL=egl): {e}", file=sys.stderr)
+    print(f"warning: no videos: --video needs an OpenGL backend (MUJOCO_GL=egl or osmesa): {e}",
+          file=sys.stderr)
     return
   import matplotlib.animation as animation
   import matplotlib.pyplot as plt
@@ -157,6 +162,7 @@ def _videos(out, env, scene_list, traces, n_plot):
     anim = animation.FuncAnimation(fig, lambda f: im.set_data(f), frames=frames, interval=400)
     anim.save(os.path.join(out, f"episode_{i:02d}.gif"), writer="pillow")
     plt.close(fig)
+  renderer.close()
 
 
 if __name__ == "__main__":

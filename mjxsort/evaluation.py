@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from mjxsort import checkpoint, policies, scenes as sc
+from mjxsort import checkpoint, policies, scenes as sc, sharding
 from mjxsort.dqn import Agent, pick, td_loss
 from mjxsort.env.config import EnvConfig
 from mjxsort.env.sorting_env import BinSortEnv
@@ -39,10 +39,14 @@ class EvalConfig:
   """Seed (random policy, tie-breaking)."""
   strip_frames: int = 12
   """Heightmaps kept per episode for the picture strips."""
+  n_devices: int = 0
+  """Local devices the scenes are split over; 0: all (the scene list is padded to a multiple)."""
 
   def __post_init__(self):
     if self.adapt_learning_rate <= 0:
       raise ValueError("EvalConfig.adapt_learning_rate must be positive")
+    if self.n_devices < 0:
+      raise ValueError(f"EvalConfig.n_devices must be >= 0, got {self.n_devices}")
 
 
 def max_episode_steps(config: EnvConfig, n_objects: int) -> int:
@@ -147,8 +151,17 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
                 adapt_delta=jnp.asarray(delta, jnp.float32))
 
   ids = jnp.arange(n_scenes) if scene_ids is None else jnp.asarray(scene_ids)
+  n_dev = eval_config.n_devices or len(jax.devices())
+  if n_dev > len(jax.devices()):
+    raise ValueError(f"n_devices {n_dev} asked for, but only {len(jax.devices())} devices are visible")
+  # pad with copies of the first scene so that every device runs as many scenes, then drop them
+  padded = -n_scenes % n_dev
+  take = jnp.concatenate([jnp.arange(n_scenes), jnp.zeros(padded, jnp.int32)])
+  specs, ids = jax.tree.map(lambda x: x[take], (specs, ids))
+  split = sharding.scene_sharded(sharding.make_mesh(n_dev))
+  specs, ids = jax.device_put((specs, ids), split)
   out = jax.jit(jax.vmap(one_scene))(specs, ids)
-  return jax.tree.map(np.asarray, out)
+  return jax.tree.map(lambda x: np.asarray(x)[:n_scenes], out)
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:

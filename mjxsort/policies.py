@@ -25,26 +25,83 @@ def _yaw(quat):
   return 2 * jnp.arctan2(quat[..., 3], quat[..., 0])
 
 
+def _extent(half, yaw, theta):
+  """Half extent of a box footprint (half sizes x, y; yaw) along the direction theta."""
+  rel = yaw - theta
+  return jnp.abs(half[..., 0] * jnp.cos(rel)) + jnp.abs(half[..., 1] * jnp.sin(rel))
+
+
+# Candidate classes of the heuristic, best first (see heuristic_action).
+_CLEAR_GOAL, _SIDESTEP_BLOCKED, _BLOCKED_GOAL, _SIDESTEP_OTHER = 0.0, 1.0, 2.0, 3.0
+
+
 def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array:
-  """Push the active object nearest to its goal region straight towards that goal (cubes to -x,
-  cuboids to +x), starting far enough behind it that the push-height window misses it. After a push
-  without change it picks a random active object instead, to get out of blocked situations."""
+  """A scripted policy that uses the true object poses.
+
+  Candidates are, per active object, a push straight towards its goal (cubes to -x, cuboids to +x)
+  and two sideways pushes (+-y, where K is a multiple of 4), each started just far enough behind the
+  object that the push-height window misses it. A candidate is feasible when the start lies inside
+  the workspace and the window there is clear of every other object (otherwise the finger would ride
+  over the target). Preference, best first: a goal push whose corridor holds no object of the other
+  type (nearest to its goal first); a sideways push of an object whose goal corridor is blocked; a
+  blocked goal push; any other sideways push. After a push without change it samples among the
+  feasible candidates, favouring the better classes, so that it does not repeat a useless push."""
   c = env.config
+  k = c.n_rotations
   qpos = state.data.qpos.reshape(c.n_objects, 7)
-  pos, yaw = qpos[:, :3], _yaw(qpos[:, 3:])
+  pos, yaw = qpos[:, :2], _yaw(qpos[:, 3:])
   half = jnp.asarray(env.half_sizes)
-  is_cube = jnp.asarray(env.object_types) == CUBE
-  goal_sign = jnp.where(is_cube, -1.0, 1.0)            # direction of the own goal along x
-  distance = c.goal_boundary - goal_sign * pos[:, 0]   # how far the object is from its goal
-  extent_x = jnp.abs(half[:, 0] * jnp.cos(yaw)) + jnp.abs(half[:, 1] * jnp.sin(yaw))
-  behind = extent_x + c.window_half_pixels * c.pixel_size + c.finger_width / 2 + 0.004
-  start_x = pos[:, 0] - goal_sign * behind
+  types = jnp.asarray(env.object_types)
+  goal_sign = jnp.where(types == CUBE, -1.0, 1.0)           # direction of the own goal along x
+  distance = c.goal_boundary - goal_sign * pos[:, 0]        # how far each object is from its goal
+  goal_rot = jnp.where(types == CUBE, k // 2, 0)
+  if k % 4 == 0:
+    rotations = jnp.stack([goal_rot, jnp.full_like(goal_rot, k // 4), jnp.full_like(goal_rot, 3 * k // 4)], 1)
+  else:
+    rotations = goal_rot[:, None]
+  n, m = rotations.shape
+  theta = rotations.astype(jnp.float32) * (2 * jnp.pi / k)
+  direction = jnp.stack([jnp.cos(theta), jnp.sin(theta)], -1)           # (n, m, 2)
+  normal = jnp.stack([-direction[..., 1], direction[..., 0]], -1)
+  along = _extent(half[:, None], yaw[:, None], theta)                     # (n, m)
+  across = _extent(half[:, None], yaw[:, None], theta + jnp.pi / 2)
+  window = (c.window_half_pixels + 1.5) * c.pixel_size
   limit = c.half_size - c.finger_width / 2 - c.wall_margin
-  feasible = state.active & (jnp.abs(start_x) <= limit)
-  score = jnp.where(feasible, distance, jnp.inf)
-  nearest = jnp.argmin(score)
-  random_pick = jax.random.categorical(key, jnp.where(state.active, 0.0, -jnp.inf))
-  target = jnp.where(state.no_change_count > 0, random_pick, nearest)
-  row, col = hm.world_to_pixel_jnp(c, start_x[target], pos[target, 1])
-  rotation = jnp.where(is_cube[target], c.n_rotations // 2, 0)
-  return jnp.stack([rotation, row, col]).astype(jnp.int32)
+  start = jnp.clip(pos[:, None] - direction * (along + window)[..., None], -limit, limit)
+  offset = pos[:, None] - start
+  behind = jnp.sum(offset * direction, -1)
+  sideways = jnp.abs(jnp.sum(offset * normal, -1))
+  row, col = hm.world_to_pixel_jnp(c, start[..., 0], start[..., 1])
+  height = jax.vmap(lambda r, q: hm.push_height(c, state.obs, r, q))(row.ravel(), col.ravel()).reshape(n, m)
+  feasible = (state.active[:, None] & (behind >= along + (c.window_half_pixels + 0.5) * c.pixel_size)
+              & (sideways <= 0.5 * across) & (height < 0.005))
+
+  # Corridor: the other objects that the pushed object would run into on its way.
+  rel = pos[None, None, :, :] - pos[:, None, None, :]                     # (n, m, n, 2): j - i
+  t = jnp.sum(rel * direction[:, :, None], -1)
+  s = jnp.abs(jnp.sum(rel * normal[:, :, None], -1))
+  theta_j = theta[:, :, None]
+  along_j = _extent(half[None, None], yaw[None, None], theta_j)
+  across_j = _extent(half[None, None], yaw[None, None], theta_j + jnp.pi / 2)
+  is_goal = jnp.arange(m)[None, :] == 0
+  reach = jnp.where(is_goal, distance[:, None], 0.06)[..., None]
+  other = state.active[None, None, :] & ~jnp.eye(n, dtype=bool)[:, None, :]
+  other_type = types[None, None, :] != types[:, None, None]
+  in_corridor = other & (t > 0) & (t < reach + along[..., None] + along_j + 0.01) & (
+      s < across[..., None] + across_j + 0.005)
+  blocked = jnp.any(in_corridor & jnp.where(is_goal[..., None], other_type, True), -1)
+  room = c.half_size - jnp.sum(pos[:, None] * direction, -1) - along          # free space to the wall
+  blocked = blocked | (~is_goal & (room < 0.03))
+  goal_blocked = blocked[:, 0] | ~feasible[:, 0]
+  klass = jnp.where(is_goal, jnp.where(blocked, _BLOCKED_GOAL, _CLEAR_GOAL),
+                    jnp.where(blocked, jnp.inf, jnp.where(goal_blocked[:, None], _SIDESTEP_BLOCKED, _SIDESTEP_OTHER)))
+  score = jnp.where(feasible, klass + jnp.clip(distance[:, None], 0, 0.99), jnp.inf).ravel()
+  logits = jnp.where(jnp.isfinite(score), -2.0 * score, -jnp.inf)
+  sampled = jax.random.categorical(key, logits)
+  pick = jnp.where(state.no_change_count > 0, sampled, jnp.argmin(score))
+  any_feasible = jnp.any(jnp.isfinite(score))
+  # Nothing feasible: push a random active object towards its goal from wherever the start clips to.
+  fallback = jax.random.categorical(key, jnp.where(state.active, 0.0, -jnp.inf)) * m
+  pick = jnp.where(any_feasible, pick, fallback)
+  i, j = pick // m, pick % m
+  return jnp.stack([rotations[i, j], row[i, j], col[i, j]]).astype(jnp.int32)

@@ -12,8 +12,8 @@ import time
 import jax
 import numpy as np
 
-from mjxsort import checkpoint
-from mjxsort.training import RunConfig, make_train
+from mjxsort import checkpoint, sharding
+from mjxsort.training import RunConfig, make_train, state_shardings
 
 
 class _TensorBoard:
@@ -41,13 +41,22 @@ def load_mask_snapshot(agent, learner, path, map_size):
 
 def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progress_cls, summarize, warn):
   warn(config)
-  env, agent, init, run_chunk = make_train(config)
   tc = config.train
+  try:
+    n_devices = sharding.device_count_for(tc.n_envs, tc.n_devices)
+  except ValueError as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
+  mesh = sharding.make_mesh(n_devices)
+  if n_devices > 1:
+    print(f"splitting {tc.n_envs} scenes over {n_devices} devices", file=sys.stderr)
+  env, agent, init, run_chunk = make_train(config, mesh)
   key = jax.random.PRNGKey(tc.seed)
+  template = jax.eval_shape(init, key)
+  shardings = state_shardings(mesh, template)
   if resume:
-    template = jax.eval_shape(init, key)
     try:
-      state = checkpoint.load_state(run_dir, template)
+      state = jax.device_put(checkpoint.load_state(run_dir, template), shardings)
     except checkpoint.CheckpointError as e:
       print(f"error: {e}", file=sys.stderr)
       return 2
@@ -60,7 +69,7 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
     os.makedirs(run_dir, exist_ok=True)
     with open(os.path.join(run_dir, "config.json"), "w") as f:
       json.dump(config.to_dict(), f, indent=1)
-    state = jax.jit(init)(key)
+    state = jax.jit(init, out_shardings=shardings)(key)
     if config.agent.mask_snapshot:
       try:
         learner = load_mask_snapshot(agent, state.learner, config.agent.mask_snapshot,
@@ -68,9 +77,10 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
       except checkpoint.CheckpointError as e:
         print(f"error: --mask-snapshot: {e}", file=sys.stderr)
         return 2
-      state = state.replace(learner=learner)
+      state = jax.device_put(state.replace(learner=learner), shardings)
 
-  chunk = jax.jit(run_chunk, static_argnums=1, donate_argnums=0)
+  chunk = jax.jit(run_chunk, static_argnums=1, donate_argnums=0,
+                  out_shardings=(shardings, sharding.replicated(mesh)))
   tb = _TensorBoard(run_dir)
   start_it = int(state.iteration)
   progress = progress_cls(tc.iterations, start_it, quiet)

@@ -31,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--force", action="store_true", help="replace an existing run directory's contents")
   p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR exactly")
   p.add_argument("--quiet", action="store_true", help="no progress bar")
+  p.add_argument("--distributed", action="store_true",
+                 help="several hosts: call jax.distributed.initialize() first (see README)")
   for name, cls in SECTIONS:
     cli.add_dataclass_flags(p, cls, title=f"{name} ({cls.__name__})", aliases=ALIASES)
   return p
@@ -97,6 +99,9 @@ def _warn_if_cpu(config: RunConfig):
 
 def main(argv=None):
   args = build_parser().parse_args(argv)
+  if args.distributed:
+    import jax
+    jax.distributed.initialize()
   try:
     if args.resume:
       run_dir = args.resume

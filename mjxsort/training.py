@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from mjxsort import exploration, replay as rp
+from mjxsort import exploration, replay as rp, sharding
 from mjxsort.dqn import Agent, AgentConfig, Learner, pick
 from mjxsort.env.config import EnvConfig
 from mjxsort.env.sorting_env import BinSortEnv, State
@@ -42,12 +42,16 @@ class TrainConfig:
   """Fresh scenes made at every chunk start; finished episodes continue from one of them."""
   seed: int = 0
   """PRNG seed: the whole run is a function of it."""
+  n_devices: int = 0
+  """Local devices the scenes are split over (data parallel); 0: the most that divide n_envs."""
 
   def __post_init__(self):
     for name in ("iterations", "n_envs", "updates_per_iteration", "chunk_iterations",
                  "checkpoint_interval", "reset_pool_size"):
       if getattr(self, name) <= 0:
         raise ValueError(f"TrainConfig.{name} must be positive, got {getattr(self, name)}")
+    if self.n_devices < 0:
+      raise ValueError(f"TrainConfig.n_devices must be >= 0, got {self.n_devices}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,7 +100,21 @@ METRIC_KEYS = ("episodes", "completed", "sorted", "episode_return", "episode_len
                "changes", "loss", "mask_loss", "updates", "q_sum", "q_count", "target_sum")
 
 
-def make_train(config: RunConfig):
+def state_shardings(mesh, state: TrainState) -> TrainState:
+  """Shardings of a TrainState (arrays or shapes): scene-batched fields and replay slots split over
+  the mesh's scene axis, everything else replicated."""
+  rep = sharding.replicated(mesh)
+  return TrainState(learner=jax.tree.map(lambda _: rep, state.learner),
+                    replay=sharding.split_leading(mesh, state.replay),
+                    env_state=sharding.split_leading(mesh, state.env_state),
+                    episode_return=sharding.split_leading(mesh, state.episode_return),
+                    ucb_counts=rep, iteration=rep, key=rep)
+
+
+def make_train(config: RunConfig, mesh=None):
+  """(env, agent, init, run_chunk). With a mesh, scene-batched arrays and the learner's batch are
+  constrained to be split over its devices (see mjxsort.sharding); results equal the 1-device run
+  up to float reassociation."""
   env = BinSortEnv(config.env)
   agent = Agent(config.agent, config.net, config.env.n_rotations, config.explore.mask_threshold)
   tc, ex, rc = config.train, config.explore, config.replay
@@ -133,7 +151,7 @@ def make_train(config: RunConfig):
   def learn(learner: Learner, replay: Replay, key):
     def one(i, carry):
       learner, replay, sums = carry
-      batch = rp.sample(rc, replay, jax.random.fold_in(key, i))
+      batch = sharding.constrain_leading(mesh, rp.sample(rc, replay, jax.random.fold_in(key, i)))
       learner, info = agent.update(learner, batch)
       replay = rp.update_priorities(replay, batch.index, info["td_error"])
       sums = (sums[0] + info["loss"], sums[1] + info["mask_loss"], sums[2] + jnp.mean(info["target_mean"]))
@@ -143,6 +161,7 @@ def make_train(config: RunConfig):
 
   def iteration(carry, _):
     ts, pool = carry
+    ts = ts.replace(env_state=sharding.constrain_leading(mesh, ts.env_state))
     key, k_act, k_pool, k_learn = jax.random.split(ts.key, 4)
     action, counts, explore, q_chosen, eps = act(ts, k_act)
     pool_index = live_pool_indices(pool, k_pool, n_envs)
@@ -175,6 +194,7 @@ def make_train(config: RunConfig):
         q_sum=jnp.sum(jnp.where(greedy, q_chosen, 0.0)), q_count=jnp.sum(greedy),
         target_sum=target_sum)
     metrics = {k: jnp.asarray(v, jnp.float32) for k, v in metrics.items()}
+    cont = sharding.constrain_leading(mesh, cont)
     ts = ts.replace(learner=learner, replay=replay, env_state=cont,
                     episode_return=jnp.where(done, 0.0, ep_return), ucb_counts=counts,
                     iteration=ts.iteration + 1, key=key)

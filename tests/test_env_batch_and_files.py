@@ -124,8 +124,9 @@ def test_play_cli_writes_steps_and_pngs(tmp_path):
 
 def test_heuristic_and_random_policies_on_tiny_protocol_subset():
   """The heuristic sorts far more objects than the random policy (tiny 32 x 32 map, 4 rotations;
-  the full protocol at 224 x 224 is `python evaluate.py --policy heuristic`). Measured here:
-  heuristic 2 of 6 scenes complete, 3.5 objects sorted per scene; random none."""
+  the full protocol is `python evaluate.py --policy heuristic`, figures in docs/PERFORMANCE.md).
+  Measured here with the earlier straight-push heuristic: 2 of 6 scenes complete, 3.5 objects
+  sorted per scene; random none. The bounds hold for both."""
   shipped = [s for s in scenes.load_scenes("protocol") if s.subset == "training"][:6]
   env = tiny_env(n_cubes=3, n_cuboids=3)
   specs = scenes.batch_specs(shipped, env.config)

@@ -138,7 +138,10 @@ def test_no_penetration_or_escape_in_random_pushes():
     # lowest point of each box >= -2 mm (boxes may rest on an edge but not sink into the table)
     assert np.all(pos[act, 2] > half[act].min(axis=1) - 0.002), pos
     assert np.all(np.abs(pos[act, :2]) < env.config.half_size - 0.01), pos
-    assert np.all(np.abs(np.asarray(state.data.qvel)) < 5.0)
+    # No explosion: a push moves at ~0.25 m/s and an object toppling off a 4 cm stack reaches
+    # < 1 m/s and spins at some rad/s; a blown-up solve gives tens to thousands.
+    qvel = np.abs(np.asarray(state.data.qvel)).reshape(-1, 6)
+    assert np.all(qvel[:, :3] < 1.5) and np.all(qvel[:, 3:] < 40.0), qvel
 
 
 def test_out_of_range_action_raises(env11):
@@ -149,3 +152,4 @@ def test_out_of_range_action_raises(env11):
       env11.step(state, np.array(bad, np.int32))
   with pytest.raises(ValueError, match="3 integers"):
     env11.step(state, np.array([0.5, 1, 1]))
+

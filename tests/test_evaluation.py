@@ -58,12 +58,14 @@ def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
   results = {}
   for policy in ("heuristic", "random"):
     out = tmp_path / policy
-    r = _evaluate(["--policy", policy, "--scenes", str(scenes), "--out", str(out), *TINY_ENV_FLAGS])
+    video = ["--video"] if policy == "heuristic" else []
+    r = _evaluate(["--policy", policy, "--scenes", str(scenes), "--out", str(out), *TINY_ENV_FLAGS, *video])
     assert r.returncode == 0, r.stderr
     results[policy] = json.loads((out / "results.json").read_text())
     assert "| Complete %" in (out / "results.md").read_text()
     for picture in ("action_heatmap.png", "orientations.png", "q_values_00.png", "strip_00.png"):
       assert (out / picture).stat().st_size > 1000
+  _check_video(tmp_path / "heuristic")
   assert results["heuristic"]["complete_pct"] >= 75, results["heuristic"]
   assert results["random"]["complete_pct"] <= 25, results["random"]
   for key in ("complete_pct", "gmax_mean", "gmax_std", "change_pct", "na_mean", "na_std",
@@ -74,6 +76,31 @@ def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
   r = _evaluate(["--policy", "heuristic", "--scenes", str(scenes), "--out", str(tmp_path / "heuristic"),
                  *TINY_ENV_FLAGS])
   assert r.returncode == 2 and "exists" in r.stderr  # nothing is overwritten without --force
+
+
+def _gl_available() -> bool:
+  probe = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\".1\"/>"
+           "</worldbody></mujoco>'); r = mujoco.Renderer(m, 8, 8); r.close()")
+  env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+  return subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True).returncode == 0
+
+
+def _check_video(out):
+  """With an OpenGL backend: an animated GIF of the first episode, one frame per push; without
+  one: a warning and no GIF, and the evaluation still succeeds."""
+  if not _gl_available():
+    assert not list(out.glob("*.gif"))
+    return
+  from PIL import Image
+  frames = []
+  for i, episode in enumerate(json.loads((out / "traces.json").read_text())):
+    with Image.open(out / f"episode_{i:02d}.gif") as im:
+      frames.append(im.n_frames)
+      im.seek(im.n_frames - 1)
+      assert np.asarray(im.convert("RGB")).std() > 5  # a rendered scene, not a blank frame
+    # the scene before each push; the GIF encoder merges identical frames (no-change pushes)
+    assert 1 <= frames[-1] <= len(episode["actions"]), (i, frames)
+  assert max(frames) > 1, frames
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +147,14 @@ def test_batch_gives_same_results_as_one_by_one(tmp_path):
     one = ev.run_episodes(env, jax.tree.map(lambda x: x[i:i + 1], specs), "heuristic", cfg, scene_ids=[i])
     assert int(one["steps"][0]) == int(batch["steps"][i])
     assert bool(one["terminal"][0]) == bool(batch["terminal"][i])
-    np.testing.assert_array_equal(one["action"][0], batch["action"][i])
+    assert int(one["sorted"][0]) == int(batch["sorted"][i])
+    valid = batch["valid"][i]  # after its end a scene's recorded "actions" are not part of it
+    np.testing.assert_array_equal(one["valid"][0], valid)
+    np.testing.assert_array_equal(one["reward"][0], batch["reward"][i])
+    # A batch of 3 and a batch of 1 compile to different float code: the heuristic's start pixel
+    # (a floor of a computed position) may flip by one pixel on a rare push, nothing more.
+    diff = np.abs(one["action"][0][valid] - batch["action"][i][valid])
+    assert diff.max() <= 1 and np.mean(diff.any(axis=1)) <= 0.05, diff
 
 
 def test_evaluate_errors(tmp_path, tiny_checkpoint):

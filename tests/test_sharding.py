@@ -1,0 +1,89 @@
+"""One code path for 1..N devices: the same tiny run on 1 and on 4 (virtual CPU) devices agrees."""
+
+import os
+import subprocess
+import sys
+
+import jax
+import pytest
+
+from mjxsort import sharding
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# Runs in a fresh process: the virtual device count must be set before JAX starts.
+SCRIPT = r"""
+import json, sys
+import jax, numpy as np
+from mjxsort import evaluation as ev, presets, replay as rp, scenes as sc, sharding
+from mjxsort.training import make_train, state_shardings
+
+assert len(jax.devices()) == 4, jax.devices()
+cfg = presets.with_overrides(presets.tiny(), dict(
+    train=dict(n_envs=4, chunk_iterations=8, reset_pool_size=4),
+    explore=dict(learning_starts=3), replay=dict(capacity=64, batch_size=4)))
+results = {}
+for n in (1, 4):
+  mesh = sharding.make_mesh(n)
+  _, agent, init, run_chunk = make_train(cfg, mesh)
+  shardings = state_shardings(mesh, jax.eval_shape(init, jax.random.PRNGKey(0)))
+  state = jax.jit(init, out_shardings=shardings)(jax.random.PRNGKey(0))
+  chunk = jax.jit(run_chunk, static_argnums=1, out_shardings=(shardings, sharding.replicated(mesh)))
+  state, metrics = chunk(state, 8)
+  obs_devices = len(state.env_state.obs.sharding.device_set)
+  if n == 1:
+    learner, batch = state.learner, rp.sample(cfg.replay, state.replay, jax.random.PRNGKey(5))
+  results[n] = dict(metrics={k: float(v) for k, v in metrics.items()},
+                    params=[np.asarray(x).tolist() for x in jax.tree.leaves(state.learner.q_params)],
+                    obs=np.asarray(state.env_state.obs).tolist(), obs_devices=obs_devices)
+# the learner alone, on one fixed batch: the data-parallel update equals the 1-device one
+for n in (1, 4):
+  mesh = sharding.make_mesh(n)
+  update = jax.jit(agent.update, in_shardings=(sharding.replicated(mesh), sharding.split_leading(mesh, batch)))
+  new, _ = update(jax.device_put(learner, sharding.replicated(mesh)), jax.device_put(batch, sharding.split_leading(mesh, batch)))
+  results[f"update{n}"] = [np.asarray(x).tolist() for x in jax.tree.leaves(new.q_params)]
+scene_list = [sc.Scene(s.name, s.objects[:1] + s.objects[3:4], s.subset)
+              for s in sc.load_scenes("protocol") if s.subset == "training"][:3]
+env = ev.env_for_scenes(cfg.env, scene_list)
+specs = sc.batch_specs(scene_list, env.config)
+for n in (1, 4):
+  traces = ev.run_episodes(env, specs, "heuristic", ev.EvalConfig(n_devices=n))
+  results[f"eval{n}"] = dict(sorted=traces["sorted"].tolist(), steps=traces["steps"].tolist())
+print("RESULT " + json.dumps(results))
+"""
+
+
+def test_device_count_rules():
+  n = len(jax.devices())
+  assert sharding.device_count_for(6, 0) == max(d for d in range(1, n + 1) if 6 % d == 0)
+  with pytest.raises(ValueError, match="only"):
+    sharding.device_count_for(8, n + 1)
+  if n == 1:
+    assert sharding.device_count_for(3, 1) == 1
+
+
+def test_one_and_four_devices_agree():
+  import json
+
+  import numpy as np
+  env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+  r = subprocess.run([sys.executable, "-c", SCRIPT], cwd=ROOT, env=env, capture_output=True, text=True)
+  assert r.returncode == 0, r.stderr[-3000:]
+  lines = [x for x in r.stdout.splitlines() if x.startswith("RESULT ")]
+  assert lines, r.stdout[-2000:] + r.stderr[-2000:]
+  out = json.loads(lines[-1][len("RESULT "):])
+  one, four = out["1"], out["4"]
+  assert four["obs_devices"] == 4 and one["obs_devices"] == 1
+  assert one["metrics"]["updates"] == four["metrics"]["updates"] > 0
+  for k in ("pushes", "changes", "episodes", "sorted"):
+    assert one["metrics"][k] == four["metrics"][k], k
+  # The physics of 4 scenes over 8 pushes amplifies float reassociation (an object edge moving by
+  # a fraction of a pixel flips a pixel's height), so the whole run agrees loosely...
+  np.testing.assert_allclose(one["metrics"]["loss"], four["metrics"]["loss"], rtol=3e-2)
+  assert np.mean(np.abs(np.asarray(one["obs"]) - np.asarray(four["obs"])) > 1e-3) < 0.01
+  for a, b in zip(one["params"], four["params"]):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=5e-3)
+  # ...and the data-parallel update on one batch agrees tightly with the 1-device update.
+  for a, b in zip(out["update1"], out["update4"]):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+  assert out["eval1"] == out["eval4"]
