@@ -151,9 +151,7 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
                 adapt_delta=jnp.asarray(delta, jnp.float32))
 
   ids = jnp.arange(n_scenes) if scene_ids is None else jnp.asarray(scene_ids)
-  n_dev = eval_config.n_devices or len(jax.devices())
-  if n_dev > len(jax.devices()):
-    raise ValueError(f"n_devices {n_dev} asked for, but only {len(jax.devices())} devices are visible")
+  n_dev = sharding.check_visible(eval_config.n_devices)
   # pad with copies of the first scene so that every device runs as many scenes, then drop them
   padded = -n_scenes % n_dev
   take = jnp.concatenate([jnp.arange(n_scenes), jnp.zeros(padded, jnp.int32)])

@@ -20,16 +20,22 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 SCENE_AXIS = "scenes"
 
 
-def device_count_for(n_scenes: int, requested: int = 0) -> int:
-  """Devices to use for n_scenes parallel scenes. requested 0: the most local devices that divide
-  n_scenes evenly. A request that does not fit raises ValueError."""
+def check_visible(requested: int) -> int:
+  """requested devices, or all visible ones for 0; ValueError when more are asked for than exist."""
   available = len(jax.devices())
   if requested < 0:
     raise ValueError(f"n_devices must be >= 0, got {requested}")
-  if requested == 0:
-    return max(d for d in range(1, available + 1) if n_scenes % d == 0)
   if requested > available:
     raise ValueError(f"n_devices {requested} asked for, but only {available} devices are visible")
+  return requested or available
+
+
+def device_count_for(n_scenes: int, requested: int = 0) -> int:
+  """Devices to use for n_scenes parallel scenes. requested 0: the most local devices that divide
+  n_scenes evenly. A request that does not fit raises ValueError."""
+  available = check_visible(requested)
+  if requested == 0:
+    return max(d for d in range(1, available + 1) if n_scenes % d == 0)
   if n_scenes % requested:
     raise ValueError(f"n_envs {n_scenes} is not a multiple of n_devices {requested}: every device "
                      f"steps the same number of scenes")
