@@ -2,6 +2,10 @@
 mask fwd on s', mask fwd+bwd on s) per batch size and dtype, and greedy acting for many scenes.
 
   python bench/learner_speed.py [--batches 15,64,256] [--dtypes float32,bfloat16] [--act 1024]
+      [--norm fused,flax]
+
+--norm flax swaps in flax.linen.InstanceNorm (float32 statistics through a float32 copy of the
+activations, autodiff backward), the implementation the hand-written norm replaced, for comparison.
 """
 
 import argparse
@@ -14,10 +18,25 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from common import emit, timed  # noqa: E402
+from mjxsort import networks  # noqa: E402
 from mjxsort.dqn import Agent, AgentConfig  # noqa: E402
 from mjxsort.exploration import ucb_action  # noqa: E402
 from mjxsort.networks import NetConfig  # noqa: E402
 from mjxsort.replay import Batch  # noqa: E402
+
+
+import flax.linen as nn  # noqa: E402
+
+FUSED_NORM = networks.Norm
+
+
+class FlaxNorm(nn.Module):
+  relu: bool = False
+
+  @nn.compact
+  def __call__(self, x):
+    y = nn.InstanceNorm(epsilon=1e-5, dtype=jnp.float32, use_fast_variance=False)(x.astype(jnp.float32))
+    return (nn.relu(y) if self.relu else y).astype(x.dtype)
 
 
 def main():
@@ -25,10 +44,12 @@ def main():
   p.add_argument("--batches", default="15,64,256")
   p.add_argument("--dtypes", default="float32,bfloat16")
   p.add_argument("--size", type=int, default=224)
-  p.add_argument("--act", default="1024", help="scene counts for greedy acting")
+  p.add_argument("--act", default="1024", help="scene counts for greedy acting ('' for none)")
+  p.add_argument("--norm", default="fused", help="fused (mjxsort's) and/or flax")
   args = p.parse_args()
   n = args.size
-  for dtype in args.dtypes.split(","):
+  for dtype, norm in ((d, m) for m in args.norm.split(",") for d in args.dtypes.split(",")):
+    networks.Norm = FlaxNorm if norm == "flax" else FUSED_NORM
     agent = Agent(AgentConfig(), NetConfig(compute_dtype=dtype), 8)
     learner = agent.init(jax.random.PRNGKey(0), n)
     update = jax.jit(agent.update, donate_argnums=0)
@@ -49,14 +70,14 @@ def main():
         learner, info = update(learner, batch)
       jax.block_until_ready(info)
       per = (time.perf_counter() - t0) / reps
-      emit(bench="learner_update", dtype=dtype, batch=b, size=n, update_ms=per * 1e3,
+      emit(bench="learner_update", dtype=dtype, norm=norm, batch=b, size=n, update_ms=per * 1e3,
            updates_per_s=1 / per, samples_per_s=b / per, compile_s=compile_s)
-    for scenes in (int(x) for x in args.act.split(",")):
+    for scenes in (int(x) for x in args.act.split(",") if x):
       obs = jax.random.uniform(jax.random.PRNGKey(3), (scenes, n, n), maxval=0.05)
       act = jax.jit(lambda l, o: jax.vmap(ucb_action, (0, None, None, None))(
           agent.masked_q_maps(l, o), jnp.ones(8), 10, 1.0))
       compile_s, best = timed(act, learner, obs, repeats=3)
-      emit(bench="greedy_act", dtype=dtype, scenes=scenes, size=n, act_ms=best * 1e3, compile_s=compile_s)
+      emit(bench="greedy_act", dtype=dtype, norm=norm, scenes=scenes, size=n, act_ms=best * 1e3, compile_s=compile_s)
 
 
 if __name__ == "__main__":

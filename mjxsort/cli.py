@@ -6,7 +6,23 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import os
 import typing
+
+DEFAULT_COMPILE_CACHE = os.path.join("~", ".cache", "mjxsort", "jax")
+
+
+def enable_compilation_cache() -> str:
+  """Keeps compiled programs on disk (JAX's persistent cache): a second run with the same shapes
+  and settings, e.g. another seed, skips compilation, which takes minutes on a GPU. The place is
+  JAX_COMPILATION_CACHE_DIR if set, else ~/.cache/mjxsort/jax; MJXSORT_COMPILE_CACHE=0 turns it
+  off. Returns the directory ("" when off)."""
+  import jax
+  if os.environ.get("MJXSORT_COMPILE_CACHE") == "0":
+    return ""
+  path = os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.path.expanduser(DEFAULT_COMPILE_CACHE)
+  jax.config.update("jax_compilation_cache_dir", path)
+  return path
 
 
 def field_docs(cls) -> dict[str, str]:

@@ -58,6 +58,7 @@ def compare(dirs) -> str:
 
 def main(argv=None):
   args = build_parser().parse_args(argv)
+  cli.enable_compilation_cache()
   if args.compare:
     try:
       print(compare(args.compare))
@@ -104,8 +105,8 @@ def main(argv=None):
   with open(os.path.join(out, "results.json"), "w") as f:
     json.dump(results, f, indent=1)
   with open(os.path.join(out, "results.md"), "w") as f:
-    f.write(f"# Evaluation of {args.policy} on {args.scenes} ({len(records)} scenes, "
-            f"adapt={eval_config.adapt})\n\n{table}\n")
+    adapt = f", adapt={eval_config.adapt}" if run else ""  # adaptation applies to checkpoints only
+    f.write(f"# Evaluation of {args.policy} on {args.scenes} ({len(records)} scenes{adapt})\n\n{table}\n")
   with open(os.path.join(out, "traces.json"), "w") as f:
     json.dump(records, f)
   _pictures(out, env, scene_list, records, traces, args.plot_episodes)

@@ -14,6 +14,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from mjxsort.instance_norm import instance_norm
 
 @dataclasses.dataclass(frozen=True)
 class NetConfig:
@@ -61,13 +62,16 @@ HEAD_INIT = nn.initializers.variance_scaling(1e-3, "fan_in", "truncated_normal")
 
 
 class Norm(nn.Module):
-  """Instance norm with affine parameters; statistics in float32."""
+  """Instance norm with affine parameters (float32), statistics in float32, optional fused ReLU."""
+
+  relu: bool = False
 
   @nn.compact
   def __call__(self, x):
-    dtype = x.dtype
-    y = nn.InstanceNorm(epsilon=1e-5, dtype=jnp.float32, use_fast_variance=False)(x.astype(jnp.float32))
-    return y.astype(dtype)
+    c = x.shape[-1]
+    scale = self.param("scale", nn.initializers.ones, (c,), jnp.float32)
+    bias = self.param("bias", nn.initializers.zeros, (c,), jnp.float32)
+    return instance_norm(x, scale, bias, 1e-5, self.relu)
 
 
 class ResidualBlock(nn.Module):
@@ -77,11 +81,11 @@ class ResidualBlock(nn.Module):
   @nn.compact
   def __call__(self, x):
     mid = max(1, self.features // 2)
-    y = nn.relu(Norm()(_replicate_conv(x, mid, 1, self.dtype)))
-    y = nn.relu(Norm()(_replicate_conv(y, mid, 3, self.dtype)))
+    y = Norm(relu=True)(_replicate_conv(x, mid, 1, self.dtype))
+    y = Norm(relu=True)(_replicate_conv(y, mid, 3, self.dtype))
     y = Norm()(_replicate_conv(y, self.features, 1, self.dtype))
     shortcut = x if x.shape[-1] == self.features else _replicate_conv(x, self.features, 1, self.dtype)
-    return nn.relu(Norm()(y + shortcut))
+    return Norm(relu=True)(y + shortcut)
 
 
 class Hourglass(nn.Module):
@@ -123,7 +127,7 @@ class HourglassNet(nn.Module):
   def __call__(self, heights):
     front, middle, across = self.channels
     x = (heights.astype(jnp.float32) / self.height_scale)[..., None].astype(self.dtype)
-    x = nn.relu(Norm()(_replicate_conv(x, front, 7, self.dtype)))
+    x = Norm(relu=True)(_replicate_conv(x, front, 7, self.dtype))
     x = ResidualBlock(front, self.dtype)(x)
     x = ResidualBlock(middle, self.dtype)(x)
     x = Hourglass(across, self.levels, self.skip_blocks, self.latent_blocks, self.dtype)(x)

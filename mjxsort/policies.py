@@ -32,18 +32,20 @@ def _extent(half, yaw, theta):
 
 
 # Candidate classes of the heuristic, best first (see heuristic_action).
-_CLEAR_GOAL, _SIDESTEP_BLOCKED, _BLOCKED_GOAL, _SIDESTEP_OTHER = 0.0, 1.0, 2.0, 3.0
+_CLEAR_GOAL, _CLEAR_DIAGONAL, _SIDESTEP_BLOCKED, _BLOCKED_GOAL, _SIDESTEP_OTHER = 0.0, 1.0, 2.0, 3.0, 4.0
 
 
 def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array:
   """A scripted policy that uses the true object poses.
 
-  Candidates are, per active object, a push straight towards its goal (cubes to -x, cuboids to +x)
-  and two sideways pushes (+-y, where K is a multiple of 4), each started just far enough behind the
-  object that the push-height window misses it. A candidate is feasible when the start lies inside
-  the workspace and the window there is clear of every other object (otherwise the finger would ride
-  over the target). Preference, best first: a goal push whose corridor holds no object of the other
-  type (nearest to its goal first); a sideways push of an object whose goal corridor is blocked; a
+  Candidates are, per active object, a push straight towards its goal (cubes to -x, cuboids to +x),
+  two pushes 45 degrees off it (where K is a multiple of 8) and two sideways pushes (+-y, where K is
+  a multiple of 4), each started just far enough behind the object that the push-height window
+  misses it. A candidate is feasible when the start lies inside the workspace and the window there
+  is clear of every other object (otherwise the finger would ride over the target). Preference,
+  best first: a goal push whose corridor holds no object of the other type (nearest to its goal
+  first); a clear diagonal push of an object whose straight push is blocked or infeasible (near a
+  wall the diagonal start needs less room behind the object); a sideways push of such an object; a
   blocked goal push; any other sideways push. After a push without change it samples among the
   feasible candidates, favouring the better classes, so that it does not repeat a useless push."""
   c = env.config
@@ -55,10 +57,14 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
   goal_sign = jnp.where(types == CUBE, -1.0, 1.0)           # direction of the own goal along x
   distance = c.goal_boundary - goal_sign * pos[:, 0]        # how far each object is from its goal
   goal_rot = jnp.where(types == CUBE, k // 2, 0)
+  # candidate 0: straight to the goal; then +-45 degrees off it (K a multiple of 8); then +-y sidesteps
+  columns = [goal_rot]
+  if k % 8 == 0:
+    columns += [(goal_rot + k // 8) % k, (goal_rot - k // 8) % k]
+  n_toward = len(columns)
   if k % 4 == 0:
-    rotations = jnp.stack([goal_rot, jnp.full_like(goal_rot, k // 4), jnp.full_like(goal_rot, 3 * k // 4)], 1)
-  else:
-    rotations = goal_rot[:, None]
+    columns += [jnp.full_like(goal_rot, k // 4), jnp.full_like(goal_rot, 3 * k // 4)]
+  rotations = jnp.stack(columns, 1)
   n, m = rotations.shape
   theta = rotations.astype(jnp.float32) * (2 * jnp.pi / k)
   direction = jnp.stack([jnp.cos(theta), jnp.sin(theta)], -1)           # (n, m, 2)
@@ -84,17 +90,21 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
   along_j = _extent(half[None, None], yaw[None, None], theta_j)
   across_j = _extent(half[None, None], yaw[None, None], theta_j + jnp.pi / 2)
   is_goal = jnp.arange(m)[None, :] == 0
-  reach = jnp.where(is_goal, distance[:, None], 0.06)[..., None]
+  is_toward = jnp.arange(m)[None, :] < n_toward                            # straight or diagonal
+  reach = jnp.where(is_toward, distance[:, None], 0.06)[..., None]
   other = state.active[None, None, :] & ~jnp.eye(n, dtype=bool)[:, None, :]
   other_type = types[None, None, :] != types[:, None, None]
   in_corridor = other & (t > 0) & (t < reach + along[..., None] + along_j + 0.01) & (
       s < across[..., None] + across_j + 0.005)
-  blocked = jnp.any(in_corridor & jnp.where(is_goal[..., None], other_type, True), -1)
+  blocked = jnp.any(in_corridor & jnp.where(is_toward[..., None], other_type, True), -1)
   room = c.half_size - jnp.sum(pos[:, None] * direction, -1) - along          # free space to the wall
-  blocked = blocked | (~is_goal & (room < 0.03))
+  blocked = blocked | (~is_toward & (room < 0.03))
   goal_blocked = blocked[:, 0] | ~feasible[:, 0]
   klass = jnp.where(is_goal, jnp.where(blocked, _BLOCKED_GOAL, _CLEAR_GOAL),
-                    jnp.where(blocked, jnp.inf, jnp.where(goal_blocked[:, None], _SIDESTEP_BLOCKED, _SIDESTEP_OTHER)))
+                    jnp.where(is_toward,
+                              jnp.where(blocked | ~goal_blocked[:, None], jnp.inf, _CLEAR_DIAGONAL),
+                              jnp.where(blocked, jnp.inf,
+                                        jnp.where(goal_blocked[:, None], _SIDESTEP_BLOCKED, _SIDESTEP_OTHER))))
   score = jnp.where(feasible, klass + jnp.clip(distance[:, None], 0, 0.99), jnp.inf).ravel()
   logits = jnp.where(jnp.isfinite(score), -2.0 * score, -jnp.inf)
   sampled = jax.random.categorical(key, logits)

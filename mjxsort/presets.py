@@ -1,4 +1,5 @@
-"""Named configurations. `thesis` is the literal thesis schedule (the dataclass defaults)."""
+"""Named configurations. `thesis` (the default) is the literal thesis schedule (the dataclass
+defaults); `fast` spends a shorter run on many scenes in parallel, for one GPU in minutes."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import dataclasses
 
 from mjxsort.env.config import tiny_env_config
 from mjxsort.exploration import ExploreConfig
-from mjxsort.networks import tiny_net_config
+from mjxsort.networks import NetConfig, tiny_net_config
 from mjxsort.replay import ReplayConfig
 from mjxsort.dqn import AgentConfig
 from mjxsort.training import RunConfig, TrainConfig
@@ -14,6 +15,22 @@ from mjxsort.training import RunConfig, TrainConfig
 
 def thesis() -> RunConfig:
   return RunConfig()
+
+
+def fast() -> RunConfig:
+  """One GPU in under 9 minutes, compilation included (measured on an H100: ~4 min to compile,
+  386 ms per iteration): 16 scenes per iteration and 3 updates of batch 15 (the thesis: 1 scene,
+  1 update), bf16 convolutions, 700 iterations = 11,200 pushes and ~1,950 updates. Schedules in
+  iterations cover the same shares of the run as in the thesis (epsilon decay over the first half,
+  learning after ~800 pushes, a target update every 300 updates, the gamma schedule over the first
+  quarter). Not yet shown to reach the thesis' quality: see docs/RESULTS.md."""
+  return RunConfig(
+      net=NetConfig(compute_dtype="bfloat16"),
+      agent=AgentConfig(target_update_interval=100, gamma_schedule_iterations=175),
+      replay=ReplayConfig(capacity=10000),
+      explore=ExploreConfig(epsilon_decay_iterations=350, learning_starts=50),
+      train=TrainConfig(iterations=700, n_envs=16, updates_per_iteration=3, chunk_iterations=100,
+                        checkpoint_interval=700))
 
 
 def tiny() -> RunConfig:
@@ -30,8 +47,8 @@ def tiny() -> RunConfig:
                         reset_pool_size=16))
 
 
-PRESETS = {"thesis": thesis, "tiny": tiny}
-DEFAULT_PRESET = "thesis"
+PRESETS = {"fast": fast, "thesis": thesis, "tiny": tiny}
+DEFAULT_PRESET = "thesis"  # until a fast schedule is shown to learn as well (docs/RESULTS.md)
 
 
 def get(name: str) -> RunConfig:

@@ -39,7 +39,9 @@ def load_mask_snapshot(agent, learner, path, map_size):
   return learner.replace(mask_params=mask, mask_opt=agent.mask_tx.init(mask))
 
 
-def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progress_cls, summarize, warn):
+def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progress_cls, summarize, warn,
+               time_limit_s: float | None = None):
+  t_start = time.time()
   warn(config)
   tc = config.train
   try:
@@ -105,11 +107,16 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
     tb.log(row)
     cr = row["completion_rate"]
     progress.show(it, f"complete {cr:.2f}" if cr is not None else "")
-    if it - last_saved >= tc.checkpoint_interval or it >= tc.iterations:
+    out_of_time = time_limit_s is not None and time.time() - t_start > time_limit_s
+    if it - last_saved >= tc.checkpoint_interval or it >= tc.iterations or out_of_time:
       checkpoint.save_state(run_dir, state, it)
       checkpoint.save_policy(os.path.join(run_dir, "policy.npz"), state.learner.q_params,
                              state.learner.mask_params)
       last_saved = it
+    if out_of_time and it < tc.iterations:
+      print(f"\nstopped at the time limit after iteration {it} of {tc.iterations}; "
+            f"--resume {run_dir} continues", file=sys.stderr)
+      break
   try:
     from mjxsort import plots
     with open(metrics_path) as f:

@@ -31,6 +31,9 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--force", action="store_true", help="replace an existing run directory's contents")
   p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR exactly")
   p.add_argument("--quiet", action="store_true", help="no progress bar")
+  p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
+                 help="stop after the first chunk that ends past MIN minutes of wall time (compile "
+                      "included), with a checkpoint; --resume continues exactly")
   p.add_argument("--distributed", action="store_true",
                  help="several hosts: call jax.distributed.initialize() first (see README)")
   for name, cls in SECTIONS:
@@ -99,6 +102,7 @@ def _warn_if_cpu(config: RunConfig):
 
 def main(argv=None):
   args = build_parser().parse_args(argv)
+  cli.enable_compilation_cache()
   if args.distributed:
     import jax
     jax.distributed.initialize()
@@ -122,12 +126,15 @@ def main(argv=None):
         raise ValueError(f"--out-dir {run_dir} is a file")
     if config.train.chunk_iterations > config.train.iterations:
       config = presets.with_overrides(config, {"train": {"chunk_iterations": config.train.iterations}})
+    if args.time_limit is not None and not args.time_limit > 0:
+      raise ValueError(f"--time-limit must be a positive number of minutes, got {args.time_limit}")
   except (ValueError, TypeError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
   from mjxsort.run import train_loop
+  limit_s = args.time_limit * 60 if args.time_limit else None
   return train_loop(config, run_dir, resume=bool(args.resume), quiet=args.quiet,
-                    progress_cls=Progress, summarize=summarize, warn=_warn_if_cpu)
+                    progress_cls=Progress, summarize=summarize, warn=_warn_if_cpu, time_limit_s=limit_s)
 
 
 if __name__ == "__main__":

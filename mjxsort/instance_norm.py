@@ -1,0 +1,65 @@
+"""Instance norm (+ optional ReLU) with statistics in float32 and a hand-written backward pass.
+
+Why not `flax.linen.InstanceNorm`: with bfloat16 activations it either materialises a float32
+copy of every activation or, through autodiff, keeps several full-size intermediates alive for the
+backward pass. Here the forward pass keeps only its input (in the activation dtype) and two
+per-(sample, channel) float32 statistics; the backward pass recomputes the normalised values from
+them. At full resolution the network is bound by memory traffic, so this is where the time goes.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+_AXES = (1, 2)  # (B, H, W, C): statistics over H, W per sample and channel
+
+
+def _normalise(x, mean, rstd):
+  return (x.astype(jnp.float32) - mean) * rstd
+
+
+def _forward(x, scale, bias, eps):
+  x32 = x.astype(jnp.float32)
+  mean = jnp.mean(x32, axis=_AXES, keepdims=True)
+  var = jnp.mean(jnp.square(x32 - mean), axis=_AXES, keepdims=True)  # two-pass: no cancellation
+  rstd = jax.lax.rsqrt(var + eps)
+  return mean, rstd
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4))
+def instance_norm(x, scale, bias, eps: float = 1e-5, relu: bool = False):
+  """x (B, H, W, C) any float dtype; scale, bias (C,) float32. Returns x's dtype."""
+  mean, rstd = _forward(x, scale, bias, eps)
+  y = _normalise(x, mean, rstd) * scale + bias
+  if relu:
+    y = jnp.maximum(y, 0.0)
+  return y.astype(x.dtype)
+
+
+def _fwd(x, scale, bias, eps, relu):
+  mean, rstd = _forward(x, scale, bias, eps)
+  y = _normalise(x, mean, rstd) * scale + bias
+  if relu:
+    y = jnp.maximum(y, 0.0)
+  return y.astype(x.dtype), (x, scale, bias, mean, rstd)
+
+
+def _bwd(eps, relu, res, dy):
+  x, scale, bias, mean, rstd = res
+  xhat = _normalise(x, mean, rstd)
+  dy = dy.astype(jnp.float32)
+  if relu:
+    dy = jnp.where(xhat * scale + bias > 0, dy, 0.0)
+  dscale = jnp.sum(dy * xhat, axis=(0, 1, 2))
+  dbias = jnp.sum(dy, axis=(0, 1, 2))
+  g = dy * scale
+  g_mean = jnp.mean(g, axis=_AXES, keepdims=True)
+  gx_mean = jnp.mean(g * xhat, axis=_AXES, keepdims=True)
+  dx = rstd * (g - g_mean - xhat * gx_mean)
+  return dx.astype(x.dtype), dscale.astype(scale.dtype), dbias.astype(bias.dtype)
+
+
+instance_norm.defvjp(_fwd, _bwd)
