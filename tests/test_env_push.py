@@ -153,3 +153,23 @@ def test_out_of_range_action_raises(env11):
   with pytest.raises(ValueError, match="3 integers"):
     env11.step(state, np.array([0.5, 1, 1]))
 
+
+
+def test_push_height_is_taken_where_the_finger_comes_down(env11):
+  """At a border pixel the finger comes down at the start clipped to the walls (1 cm inside at
+  32 x 32: one pixel further in), and the push-height window must be taken there. A cuboid 2 cm
+  high whose end reaches that window but not the border pixel's window sets the height."""
+  reset_to, _ = jitted(env11)
+  c = env11.config
+  limit = c.half_size - c.finger_width / 2 - c.wall_margin
+  k = c.window_half_pixels
+  state = reset_to(spec(env11, {1: (-0.13, 0.0, 0.0)}))  # slot 1: the cuboid, x in [-0.17, -0.09]
+  row, _ = hm.world_to_pixel(c, 0.0, 0.0)
+  start_row, start_col = hm.world_to_pixel(c, -limit, 0.0)
+  assert start_col == 1 and k == 1  # the geometry this test is about
+  heights = np.asarray(state.obs)
+  # only the window at the clipped start sees the cuboid
+  assert heights[row - k:row + k + 1, :k + 1].max() < 0.005 and heights[row, start_col + k] > 0.015
+  start, _, bottom = env11.push_geometry(state.obs, np.array([0, row, 0], np.int32))
+  np.testing.assert_allclose(np.asarray(start), [-limit, hm.pixel_to_world(c, row, 0)[1]], atol=1e-6)
+  np.testing.assert_allclose(float(bottom), 0.02 + c.push_clearance, atol=1e-3)

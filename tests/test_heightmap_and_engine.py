@@ -91,7 +91,8 @@ def _c_engine_push(env, state, action):
   start = np.clip([x, y], -limit, limit)
   end = np.clip(start + c.push_length * np.array([math.cos(angle), math.sin(angle)]), -limit, limit)
   k = c.window_half_pixels
-  window = np.pad(np.asarray(state.obs), k)[row:row + 2 * k + 1, col:col + 2 * k + 1]
+  srow, scol = hm.world_to_pixel(c, *start)  # the window around where the finger comes down
+  window = np.pad(np.asarray(state.obs), k)[srow:srow + 2 * k + 1, scol:scol + 2 * k + 1]
   bottom = window.max() + c.push_clearance
   top = max(c.approach_height, bottom + 0.02)
   waypoints = ([(start, top - (j + 1) / c.descend_steps * (top - bottom)) for j in range(c.descend_steps)]

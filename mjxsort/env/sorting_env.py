@@ -172,7 +172,10 @@ class BinSortEnv:
     limit = c.half_size - c.finger_width / 2 - c.wall_margin
     start = jnp.clip(jnp.stack([x, y]), -limit, limit)
     end = jnp.clip(start + c.push_length * direction, -limit, limit)
-    bottom = hm.push_height(c, obs, row, col) + c.push_clearance
+    # the window is taken where the finger comes down: at a pixel near a wall that is the clipped
+    # start, up to 1 cm from the pixel itself
+    start_row, start_col = hm.world_to_pixel_jnp(c, start[0], start[1])
+    bottom = hm.push_height(c, obs, start_row, start_col) + c.push_clearance
     return start, end, bottom
 
   def _simulate_push(self, data, start, end, bottom):
