@@ -14,6 +14,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+import flax.linen as nn  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
@@ -23,9 +24,6 @@ from mjxsort.dqn import Agent, AgentConfig  # noqa: E402
 from mjxsort.exploration import ucb_action  # noqa: E402
 from mjxsort.networks import NetConfig  # noqa: E402
 from mjxsort.replay import Batch  # noqa: E402
-
-
-import flax.linen as nn  # noqa: E402
 
 FUSED_NORM = networks.Norm
 

@@ -64,7 +64,6 @@ def main():
 def breakdown(config, env, agent, state):
   """Milliseconds per iteration of each part, each jitted and timed alone on the run's own state."""
   ex, rc, tc = config.explore, config.replay, config.train
-  k = config.env.n_rotations
   s = state.env_state
   act = jax.jit(lambda l, o: jax.vmap(exploration.ucb_action, (0, None, None, None))(
       agent.masked_q_maps(l, o), state.ucb_counts, 100, ex.ucb_c))

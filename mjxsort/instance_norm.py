@@ -1,10 +1,10 @@
 """Instance norm (+ optional ReLU) with statistics in float32 and a hand-written backward pass.
 
-Why not `flax.linen.InstanceNorm`: with bfloat16 activations it either materialises a float32
-copy of every activation or, through autodiff, keeps several full-size intermediates alive for the
-backward pass. Here the forward pass keeps only its input (in the activation dtype) and two
-per-(sample, channel) float32 statistics; the backward pass recomputes the normalised values from
-them. At full resolution the network is bound by memory traffic, so this is where the time goes.
+The forward pass keeps only its input (in the activation dtype) and two per-(sample, channel)
+float32 statistics for the backward pass, which recomputes the normalised values from them,
+instead of the full-size float32 intermediates autodiff through `flax.linen.InstanceNorm` on a
+float32 copy may keep. Measured on an H100 (docs/PERFORMANCE.md) this gains only ~2 % per update
+and ~13 % compile time: XLA had fused most of those casts already.
 """
 
 from __future__ import annotations
@@ -21,30 +21,25 @@ def _normalise(x, mean, rstd):
   return (x.astype(jnp.float32) - mean) * rstd
 
 
-def _forward(x, scale, bias, eps):
+def _statistics(x, eps):
   x32 = x.astype(jnp.float32)
   mean = jnp.mean(x32, axis=_AXES, keepdims=True)
   var = jnp.mean(jnp.square(x32 - mean), axis=_AXES, keepdims=True)  # two-pass: no cancellation
-  rstd = jax.lax.rsqrt(var + eps)
-  return mean, rstd
+  return mean, jax.lax.rsqrt(var + eps)
+
+
+def _fwd(x, scale, bias, eps, relu):
+  mean, rstd = _statistics(x, eps)
+  y = _normalise(x, mean, rstd) * scale + bias
+  if relu:
+    y = jnp.maximum(y, 0.0)
+  return y.astype(x.dtype), (x, scale, bias, mean, rstd)
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4))
 def instance_norm(x, scale, bias, eps: float = 1e-5, relu: bool = False):
   """x (B, H, W, C) any float dtype; scale, bias (C,) float32. Returns x's dtype."""
-  mean, rstd = _forward(x, scale, bias, eps)
-  y = _normalise(x, mean, rstd) * scale + bias
-  if relu:
-    y = jnp.maximum(y, 0.0)
-  return y.astype(x.dtype)
-
-
-def _fwd(x, scale, bias, eps, relu):
-  mean, rstd = _forward(x, scale, bias, eps)
-  y = _normalise(x, mean, rstd) * scale + bias
-  if relu:
-    y = jnp.maximum(y, 0.0)
-  return y.astype(x.dtype), (x, scale, bias, mean, rstd)
+  return _fwd(x, scale, bias, eps, relu)[0]
 
 
 def _bwd(eps, relu, res, dy):

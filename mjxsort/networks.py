@@ -16,6 +16,7 @@ import jax.numpy as jnp
 
 from mjxsort.instance_norm import instance_norm
 
+
 @dataclasses.dataclass(frozen=True)
 class NetConfig:
   """Architecture of the Q-net and the mask net."""
