@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# All GPU figures of docs/PERFORMANCE.md, in two parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b   -> one JSONL file per bench (+ the heuristic's results)
-#   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step
+# All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c   -> one JSONL file per bench (+ the heuristic's results)
+#   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
+#   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b}
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c}
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -12,6 +13,18 @@ run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, 
   echo "== $name: $*" >&2
   timeout "$limit" "$@" 2>>"$out/stderr.log" | tee "$out/$name.jsonl"
 }
+heuristic() {
+  echo "== heuristic on the protocol" >&2
+  timeout 110 python3 evaluate.py --policy heuristic --out /tmp/heuristic-eval --force >>"$out/stderr.log" 2>&1
+  cp /tmp/heuristic-eval/results.json "$out/heuristic_results.json" 2>/dev/null
+  cp /tmp/heuristic-eval/results.md "$out/heuristic_results.md" 2>/dev/null
+}
+if [ "$part" = c ]; then
+  run 240 learner_64 python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --seeds 1,3 --act 96
+  run 90 env_64 python3 bench/env_speed.py --size 64 --batches 1,96
+  heuristic
+  exit 0
+fi
 if [ "$part" = b ]; then
   run 160 learner_f32 python3 bench/learner_speed.py --batches 15 --dtypes float32 --act 256
   run 400 train python3 bench/train_speed.py --n-envs 16 --dtype bfloat16 --chunk 20 --breakdown
@@ -19,8 +32,5 @@ if [ "$part" = b ]; then
 fi
 run 150 env python3 bench/env_speed.py --batches 1,1024,4096 --split-batch 4096
 run 300 learner_bf16 python3 bench/learner_speed.py --batches 15,64,256 --dtypes bfloat16 --act 1024
-echo "== heuristic on the protocol" >&2
-timeout 80 python3 evaluate.py --policy heuristic --out /tmp/heuristic-eval --force >>"$out/stderr.log" 2>&1
-cp /tmp/heuristic-eval/results.json "$out/heuristic_results.json" 2>/dev/null
-cp /tmp/heuristic-eval/results.md "$out/heuristic_results.md" 2>/dev/null
+heuristic
 exit 0

@@ -2,7 +2,10 @@
 mask fwd on s', mask fwd+bwd on s) per batch size and dtype, and greedy acting for many scenes.
 
   python bench/learner_speed.py [--batches 15,64,256] [--dtypes float32,bfloat16] [--act 1024]
-      [--norm fused,flax]
+      [--norm fused,flax] [--size 224] [--seeds 1,3]
+
+--seeds S vmaps the update over S independent learners (as `train.py --n-seeds S` does), each with
+its own batch: the figure is the time of all S updates together.
 
 --norm flax swaps in flax.linen.InstanceNorm (float32 statistics through a float32 copy of the
 activations, autodiff backward), the implementation the hand-written norm replaced, for comparison.
@@ -11,6 +14,7 @@ activations, autodiff backward), the implementation the hand-written norm replac
 import argparse
 import os
 import sys
+import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
@@ -44,20 +48,22 @@ def main():
   p.add_argument("--size", type=int, default=224)
   p.add_argument("--act", default="1024", help="scene counts for greedy acting ('' for none)")
   p.add_argument("--norm", default="fused", help="fused (mjxsort's) and/or flax")
+  p.add_argument("--seeds", default="1", help="learners vmapped side by side")
   args = p.parse_args()
   n = args.size
   for dtype, norm in ((d, m) for m in args.norm.split(",") for d in args.dtypes.split(",")):
     networks.Norm = FlaxNorm if norm == "flax" else FUSED_NORM
     agent = Agent(AgentConfig(), NetConfig(compute_dtype=dtype), 8)
-    learner = agent.init(jax.random.PRNGKey(0), n)
-    update = jax.jit(agent.update, donate_argnums=0)
-    for b in (int(x) for x in args.batches.split(",")):
+    for seeds, b in ((int(s), int(x)) for s in args.seeds.split(",") for x in args.batches.split(",")):
+      stack = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (seeds,) + x.shape), tree)
+      learner = jax.vmap(agent.init, (0, None))(jax.random.split(jax.random.PRNGKey(0), seeds), n)
+      update = jax.jit(jax.vmap(agent.update), donate_argnums=0)
       k = jax.random.PRNGKey(b)
       obs = jax.random.uniform(k, (b, n, n), maxval=0.05)
-      batch = Batch(index=jnp.arange(b), obs=obs, next_obs=obs[::-1], action=jnp.tile(jnp.array([[1, 100, 90]]), (b, 1)),
-                    reward=jnp.zeros(b), terminal=jnp.zeros(b, bool), changed=jnp.ones(b, bool),
-                    label=jnp.zeros(b))
-      import time
+      row, col = n * 100 // 224, n * 90 // 224
+      batch = stack(Batch(index=jnp.arange(b), obs=obs, next_obs=obs[::-1],
+                          action=jnp.tile(jnp.array([[1, row, col]]), (b, 1)), reward=jnp.zeros(b),
+                          terminal=jnp.zeros(b, bool), changed=jnp.ones(b, bool), label=jnp.zeros(b)))
       t0 = time.perf_counter()
       learner, info = update(learner, batch)
       jax.block_until_ready(info)
@@ -68,8 +74,10 @@ def main():
         learner, info = update(learner, batch)
       jax.block_until_ready(info)
       per = (time.perf_counter() - t0) / reps
-      emit(bench="learner_update", dtype=dtype, norm=norm, batch=b, size=n, update_ms=per * 1e3,
-           updates_per_s=1 / per, samples_per_s=b / per, compile_s=compile_s)
+      emit(bench="learner_update", dtype=dtype, norm=norm, seeds=seeds, batch=b, size=n,
+           update_ms=per * 1e3, updates_per_s=seeds / per, samples_per_s=seeds * b / per,
+           compile_s=compile_s)
+    learner = agent.init(jax.random.PRNGKey(0), n)
     for scenes in (int(x) for x in args.act.split(",") if x):
       obs = jax.random.uniform(jax.random.PRNGKey(3), (scenes, n, n), maxval=0.05)
       act = jax.jit(lambda l, o: jax.vmap(ucb_action, (0, None, None, None))(

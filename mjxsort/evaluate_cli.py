@@ -1,6 +1,7 @@
 """`python evaluate.py`: evaluate a policy on the thesis test protocol (or any scene file).
 
   python evaluate.py --policy RUN_DIR|heuristic|random [--scenes protocol|FILE.json] [--out DIR]
+  (a run of several seeds (--n-seeds): each seed, then mean +- std over them)
   python evaluate.py --compare EVAL_A EVAL_B ...
 """
 
@@ -69,22 +70,90 @@ def main(argv=None):
   if not args.policy:
     print("error: give --policy (a run directory, heuristic or random) or --compare", file=sys.stderr)
     return 2
-  from mjxsort import evaluation as ev
   try:
     eval_config = EvalConfig(**cli.overrides_from_args(args, EvalConfig))
     scene_list = sc.load_scenes(args.scenes)
-    run = q = mask = None
-    if args.policy in ("heuristic", "random"):
-      kind = args.policy
-      base_env = EnvConfig(**cli.overrides_from_args(args, EnvConfig, "env_"))
-      out = args.out or f"eval-{args.policy}"
-    else:
-      kind = "checkpoint"
-      run, q, mask = ev.load_run(args.policy)
-      base_env = run.env
-      out = args.out or os.path.join(args.policy, "eval")
+    seed_runs = _seed_runs(args.policy)
+    out = args.out or (f"eval-{args.policy}" if args.policy in ("heuristic", "random")
+                       else os.path.join(args.policy, "eval"))
     if os.path.exists(out) and os.listdir(out) and not args.force:
       raise ValueError(f"output directory {out} exists and is not empty; pass --force to overwrite")
+  except (ValueError, checkpoint.CheckpointError) as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
+  if not seed_runs:
+    return _evaluate(args, args.policy, eval_config, scene_list, out)
+  # several seeds trained side by side: each evaluated on its own, then mean +- std over seeds
+  results = {}
+  for d in seed_runs:
+    name = os.path.basename(d)
+    code = _evaluate(args, d, eval_config, scene_list, os.path.join(out, name))
+    if code:
+      return code
+    with open(os.path.join(out, name, "results.json")) as f:
+      results[name] = json.load(f)
+  summary = _over_seeds(results)
+  with open(os.path.join(out, "results.json"), "w") as f:
+    json.dump(dict(over_seeds=summary, per_seed={k: _metric_fields(v) for k, v in results.items()},
+                   policy=args.policy, scenes=args.scenes), f, indent=1)
+  table = _seeds_table(results, summary)
+  with open(os.path.join(out, "results.md"), "w") as f:
+    f.write(f"# Evaluation of {args.policy} ({len(results)} seeds) on {args.scenes}\n\n{table}\n")
+  print(table)
+  print(f"\nwrote {out}/results.md and results.json (each seed in its own directory)")
+  return 0
+
+
+METRICS = ("complete_pct", "gmax_mean", "change_pct", "na_mean")
+
+
+def _seed_runs(policy: str) -> list[str]:
+  """The seed directories of a run that trained several seeds side by side, else []."""
+  path = os.path.join(policy, "config.json")
+  if not os.path.isfile(path):
+    return []
+  with open(path) as f:
+    train = json.load(f).get("train", {})
+  n, seed = train.get("n_seeds", 1), train.get("seed", 0)
+  return [os.path.join(policy, f"seed{seed + i}") for i in range(n)] if n > 1 else []
+
+
+def _metric_fields(result: dict) -> dict:
+  return {k: v for k, v in result.items() if k in ("n_scenes", "gmax_std", "na_std", *METRICS)}
+
+
+def _over_seeds(results: dict) -> dict:
+  """mean and std (ddof 0) over seeds of each metric; N_A over the seeds that completed a scene."""
+  out = {}
+  for k in METRICS:
+    values = [r[k] for r in results.values() if r[k] is not None]
+    out[k] = dict(mean=float(np.mean(values)) if values else None,
+                  std=float(np.std(values)) if values else None, n=len(values))
+  return out
+
+
+def _seeds_table(results: dict, summary: dict) -> str:
+  from mjxsort.evaluation import results_table
+  table = results_table(list(results.items()))
+  fmt = lambda k, spec: ("-" if summary[k]["mean"] is None
+                         else f"{summary[k]['mean']:{spec}} +- {summary[k]['std']:{spec}}")
+  return (f"{table}\n\nOver {len(results)} seeds (mean +- std of the per-seed figures): complete "
+          f"{fmt('complete_pct', '.1f')} %, G_max {fmt('gmax_mean', '.2f')}, change "
+          f"{fmt('change_pct', '.1f')} %, N_A {fmt('na_mean', '.1f')}")
+
+
+def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
+  """One policy on the scene list; writes results, traces and pictures to out."""
+  from mjxsort import evaluation as ev
+  try:
+    run = q = mask = None
+    if policy in ("heuristic", "random"):
+      kind = policy
+      base_env = EnvConfig(**cli.overrides_from_args(args, EnvConfig, "env_"))
+    else:
+      kind = "checkpoint"
+      run, q, mask = ev.load_run(policy)
+      base_env = run.env
     env = ev.env_for_scenes(base_env, scene_list)
     specs = sc.batch_specs(scene_list, env.config)
   except (ValueError, checkpoint.CheckpointError) as e:
@@ -98,15 +167,15 @@ def main(argv=None):
   subsets = sorted({r["subset"] for r in records})
   per_subset = {s: ev.compute_metrics([r for r in records if r["subset"] == s]) for s in subsets}
   config_dict = run.to_dict() if run else {"env": dataclasses.asdict(env.config)}
-  results = dict(overall, per_subset=per_subset, policy=args.policy, scenes=args.scenes,
+  results = dict(overall, per_subset=per_subset, policy=policy, scenes=args.scenes,
                  eval=dataclasses.asdict(eval_config), config=config_dict)
-  name = os.path.basename(os.path.normpath(args.policy))
+  name = os.path.basename(os.path.normpath(policy))
   table = ev.results_table([(name, overall)] + [(f"  {s}", m) for s, m in per_subset.items()])
   with open(os.path.join(out, "results.json"), "w") as f:
     json.dump(results, f, indent=1)
   with open(os.path.join(out, "results.md"), "w") as f:
     adapt = f", adapt={eval_config.adapt}" if run else ""  # adaptation applies to checkpoints only
-    f.write(f"# Evaluation of {args.policy} on {args.scenes} ({len(records)} scenes{adapt})\n\n{table}\n")
+    f.write(f"# Evaluation of {policy} on {args.scenes} ({len(records)} scenes{adapt})\n\n{table}\n")
   with open(os.path.join(out, "traces.json"), "w") as f:
     json.dump(records, f)
   _pictures(out, env, scene_list, records, traces, args.plot_episodes)

@@ -82,13 +82,18 @@ def save_orientation_histogram(path, counts, n_rotations):
 
 
 def save_learning_curves(path, records, keys=("completion_rate", "mean_q", "loss", "epsilon")):
-  keys = [k for k in keys if any(k in r for r in records)]
+  """records: the metrics rows of one run, or {label: rows} for several runs in one figure."""
+  runs = records if isinstance(records, dict) else {"": records}
+  keys = [k for k in keys if any(k in r for rows in runs.values() for r in rows)]
   fig, axes = plt.subplots(len(keys), 1, figsize=(6, 2.2 * len(keys)), squeeze=False, sharex=True)
   for ax, k in zip(axes[:, 0], keys):
-    xs = [r["iteration"] for r in records if k in r and r[k] is not None]
-    ys = [r[k] for r in records if k in r and r[k] is not None]
-    ax.plot(xs, ys)
+    for label, rows in runs.items():
+      xs = [r["iteration"] for r in rows if k in r and r[k] is not None]
+      ys = [r[k] for r in rows if k in r and r[k] is not None]
+      ax.plot(xs, ys, label=label or None)
     ax.set_ylabel(k, fontsize=8)
+  if len(runs) > 1:
+    axes[0, 0].legend(fontsize=7)
   axes[-1, 0].set_xlabel("iteration")
   fig.tight_layout()
   fig.savefig(path, dpi=100)

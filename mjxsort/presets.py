@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from mjxsort.env.config import tiny_env_config
+from mjxsort.env.config import EnvConfig, tiny_env_config
 from mjxsort.exploration import ExploreConfig
 from mjxsort.networks import NetConfig, tiny_net_config
 from mjxsort.replay import ReplayConfig
@@ -18,19 +18,22 @@ def thesis() -> RunConfig:
 
 
 def fast() -> RunConfig:
-  """One GPU in under 9 minutes, compilation included (measured on an H100: ~4 min to compile,
-  386 ms per iteration): 16 scenes per iteration and 3 updates of batch 15 (the thesis: 1 scene,
-  1 update), bf16 convolutions, 700 iterations = 11,200 pushes and ~1,950 updates. Schedules in
-  iterations cover the same shares of the run as in the thesis (epsilon decay over the first half,
-  learning after ~800 pushes, a target update every 300 updates, the gamma schedule over the first
-  quarter). Not yet shown to reach the thesis' quality: see docs/RESULTS.md."""
+  """Meant for one GPU in minutes: three seeds side by side (vmapped), each
+  with 16 scenes per iteration and 4 updates of batch 32 (the thesis: 1 scene, 1 update of 15),
+  on a 64 x 64 heightmap (6.25 mm pixels; the thesis: 224 x 224, 1.8 mm) with the thesis-size
+  nets in bf16. 1,200 iterations = 19,200 pushes and 4,800 updates per seed. Schedules in
+  iterations keep the thesis' shares: epsilon decays over the first half, learning starts after
+  800 pushes, a target update every 240 updates, the gamma schedule over the first quarter.
+  Measured on an H100: 744 ms per iteration and ~6 minutes of compilation, so the whole preset
+  takes ~21 minutes and does not fit 9 minutes yet (docs/RESULTS.md)."""
   return RunConfig(
+      env=EnvConfig(heightmap_size=64),
       net=NetConfig(compute_dtype="bfloat16"),
-      agent=AgentConfig(target_update_interval=100, gamma_schedule_iterations=175),
-      replay=ReplayConfig(capacity=10000),
-      explore=ExploreConfig(epsilon_decay_iterations=350, learning_starts=50),
-      train=TrainConfig(iterations=700, n_envs=16, updates_per_iteration=3, chunk_iterations=100,
-                        checkpoint_interval=700))
+      agent=AgentConfig(target_update_interval=60, gamma_schedule_iterations=300),
+      replay=ReplayConfig(capacity=10000, batch_size=32),
+      explore=ExploreConfig(epsilon_decay_iterations=600, learning_starts=50),
+      train=TrainConfig(iterations=1200, n_envs=16, updates_per_iteration=4, chunk_iterations=100,
+                        checkpoint_interval=1200, n_seeds=3))
 
 
 def tiny() -> RunConfig:

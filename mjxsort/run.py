@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -24,12 +25,12 @@ class _TensorBoard:
     except ImportError:
       self.writer = None
 
-  def log(self, row):
+  def log(self, row, prefix=""):
     if self.writer is None:
       return
     for k, v in row.items():
       if isinstance(v, (int, float)) and v is not None and k != "iteration":
-        self.writer.add_scalar(k, v, row["iteration"])
+        self.writer.add_scalar(prefix + k, v, row["iteration"])
     self.writer.flush()
 
 
@@ -39,13 +40,44 @@ def load_mask_snapshot(agent, learner, path, map_size):
   return learner.replace(mask_params=mask, mask_opt=agent.mask_tx.init(mask))
 
 
+def seed_dirs(run_dir: str, config: RunConfig) -> list[str]:
+  """Where each run's policy, metrics and config live: the run directory itself for one seed,
+  run_dir/seed<N> for each of several vmapped seeds."""
+  tc = config.train
+  if tc.n_seeds == 1:
+    return [run_dir]
+  return [os.path.join(run_dir, f"seed{tc.seed + i}") for i in range(tc.n_seeds)]
+
+
+def _write_config(path: str, config: RunConfig):
+  with open(os.path.join(path, "config.json"), "w") as f:
+    json.dump(config.to_dict(), f, indent=1)
+
+
+def _side_by_side(tc, init, run_chunk):
+  """(key, init, run_chunk) for tc.n_seeds runs, vmapped over the seeds when there are several;
+  run i starts from PRNGKey(seed + i), as the single run of that seed does."""
+  if tc.n_seeds == 1:
+    return jax.random.PRNGKey(tc.seed), init, run_chunk
+  keys = jax.vmap(jax.random.PRNGKey)(tc.seed + jax.numpy.arange(tc.n_seeds))
+  return keys, jax.vmap(init), lambda state, length: jax.vmap(lambda s: run_chunk(s, length))(state)
+
+
+def _seed_slice(tree, i: int, n_seeds: int):
+  return tree if n_seeds == 1 else jax.tree.map(lambda x: x[i], tree)
+
+
 def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progress_cls, summarize, warn,
                time_limit_s: float | None = None):
   t_start = time.time()
   warn(config)
   tc = config.train
+  n_seeds = tc.n_seeds
   try:
-    n_devices = sharding.device_count_for(tc.n_envs, tc.n_devices)
+    if n_seeds > 1 and tc.n_devices > 1:
+      raise ValueError(f"n_seeds {n_seeds} runs vmapped on one device; n_devices {tc.n_devices} "
+                       f"cannot be combined with it")
+    n_devices = 1 if n_seeds > 1 else sharding.device_count_for(tc.n_envs, tc.n_devices)
   except ValueError as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
@@ -53,76 +85,111 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
   if n_devices > 1:
     print(f"splitting {tc.n_envs} scenes over {n_devices} devices", file=sys.stderr)
   env, agent, init, run_chunk = make_train(config, mesh)
-  key = jax.random.PRNGKey(tc.seed)
+  key, init, run_chunk = _side_by_side(tc, init, run_chunk)
   template = jax.eval_shape(init, key)
   shardings = state_shardings(mesh, template)
+  dirs = seed_dirs(run_dir, config)
   if resume:
     try:
       state = jax.device_put(checkpoint.load_state(run_dir, template), shardings)
     except checkpoint.CheckpointError as e:
       print(f"error: {e}", file=sys.stderr)
       return 2
-    print(f"resuming {run_dir} at iteration {int(state.iteration)}", file=sys.stderr)
+    print(f"resuming {run_dir} at iteration {int(jax.numpy.max(state.iteration))}", file=sys.stderr)
   else:
     if os.path.isdir(run_dir):
       for name in os.listdir(run_dir):  # --force: replace the old run's files
         p = os.path.join(run_dir, name)
         shutil.rmtree(p) if os.path.isdir(p) else os.remove(p)
     os.makedirs(run_dir, exist_ok=True)
-    with open(os.path.join(run_dir, "config.json"), "w") as f:
-      json.dump(config.to_dict(), f, indent=1)
+    _write_config(run_dir, config)
+    for i, d in enumerate(dirs if n_seeds > 1 else []):
+      os.makedirs(d)  # each seed's directory is a run directory of its own, for evaluate.py
+      _write_config(d, dataclasses.replace(
+          config, train=dataclasses.replace(tc, seed=tc.seed + i, n_seeds=1)))
     state = jax.jit(init, out_shardings=shardings)(key)
     if config.agent.mask_snapshot:
       try:
-        learner = load_mask_snapshot(agent, state.learner, config.agent.mask_snapshot,
+        learner = load_mask_snapshot(agent, _seed_slice(state.learner, 0, n_seeds), config.agent.mask_snapshot,
                                      config.env.heightmap_size)
       except checkpoint.CheckpointError as e:
         print(f"error: --mask-snapshot: {e}", file=sys.stderr)
         return 2
+      if n_seeds > 1:
+        mask = lambda x: jax.numpy.broadcast_to(x, (n_seeds,) + x.shape)
+        learner = state.learner.replace(mask_params=jax.tree.map(mask, learner.mask_params),
+                                        mask_opt=jax.tree.map(mask, learner.mask_opt))
       state = jax.device_put(state.replace(learner=learner), shardings)
 
-  chunk = jax.jit(run_chunk, static_argnums=1, donate_argnums=0,
-                  out_shardings=(shardings, sharding.replicated(mesh)))
+  jitted = jax.jit(run_chunk, static_argnums=1, donate_argnums=0,
+                   out_shardings=(shardings, sharding.replicated(mesh)))
+  executables, compile_times = {}, {}  # per chunk length: compiled ahead, so its time is reported
+
+  def compiled_chunk(length, state):
+    if length not in executables:
+      t0 = time.time()
+      executables[length] = jitted.lower(state, length).compile()
+      compile_times[length] = time.time() - t0
+      print(f"compiled the {length}-iteration training chunk in {compile_times[length]:.1f} s",
+            file=sys.stderr)
+    return executables[length]
+
   tb = _TensorBoard(run_dir)
-  start_it = int(state.iteration)
+  start_it = int(jax.numpy.max(state.iteration))
   progress = progress_cls(tc.iterations, start_it, quiet)
-  metrics_path = os.path.join(run_dir, "metrics.jsonl")
   it = start_it
   last_saved = start_it
   while it < tc.iterations:
     length = min(tc.chunk_iterations, tc.iterations - it)
+    run = compiled_chunk(length, state)
     t0 = time.time()
-    new_state, raw = chunk(state, length)
+    new_state, raw = run(state)
     raw = jax.device_get(raw)
     wall = time.time() - t0
-    row = summarize(raw, it + length, wall)
-    if row["loss"] is not None and not math.isfinite(row["loss"]):
-      print(f"\nerror: loss became {row['loss']} in iterations {it}..{it + length}; stopping. The "
+    compile_s = compile_times.pop(length, 0.0)
+    rows = [dict(summarize(_seed_slice(raw, i, n_seeds), it + length, wall), compile_s=compile_s)
+            for i in range(n_seeds)]
+    bad = [row["loss"] for row in rows if row["loss"] is not None and not math.isfinite(row["loss"])]
+    if bad:
+      print(f"\nerror: loss became {bad[0]} in iterations {it}..{it + length}; stopping. The "
             f"last good checkpoint (iteration {last_saved}) is kept in {run_dir}", file=sys.stderr)
       return 3
     state = new_state
     it += length
-    with open(metrics_path, "a") as f:
-      f.write(json.dumps(row) + "\n")
-    tb.log(row)
-    cr = row["completion_rate"]
-    progress.show(it, f"complete {cr:.2f}" if cr is not None else "")
-    out_of_time = time_limit_s is not None and time.time() - t_start > time_limit_s
+    for d, row in zip(dirs, rows):
+      with open(os.path.join(d, "metrics.jsonl"), "a") as f:
+        f.write(json.dumps(row) + "\n")
+      tb.log(row, prefix=f"{os.path.basename(d)}/" if n_seeds > 1 else "")
+    rates = [row["completion_rate"] for row in rows if row["completion_rate"] is not None]
+    progress.show(it, f"complete {sum(rates) / len(rates):.2f}" if rates else "")
+    # stop where another chunk, as long as this one took, would end past the limit
+    next_length = min(tc.chunk_iterations, tc.iterations - it)
+    out_of_time = (time_limit_s is not None
+                   and time.time() - t_start + wall * next_length / length > time_limit_s)
     if it - last_saved >= tc.checkpoint_interval or it >= tc.iterations or out_of_time:
       checkpoint.save_state(run_dir, state, it)
-      checkpoint.save_policy(os.path.join(run_dir, "policy.npz"), state.learner.q_params,
-                             state.learner.mask_params)
+      for i, d in enumerate(dirs):
+        learner = _seed_slice(state.learner, i, n_seeds)
+        checkpoint.save_policy(os.path.join(d, "policy.npz"), learner.q_params, learner.mask_params)
       last_saved = it
     if out_of_time and it < tc.iterations:
       print(f"\nstopped at the time limit after iteration {it} of {tc.iterations}; "
             f"--resume {run_dir} continues", file=sys.stderr)
       break
-  try:
-    from mjxsort import plots
-    with open(metrics_path) as f:
-      rows = [json.loads(line) for line in f]
-    plots.save_learning_curves(os.path.join(run_dir, "learning_curve.png"), rows)
-  except Exception as e:  # noqa: BLE001 - a picture must not fail a finished run
-    print(f"warning: learning curve not drawn: {e}", file=sys.stderr)
+  _draw_learning_curves(run_dir, dirs)
   print(f"done: {run_dir}", file=sys.stderr)
   return 0
+
+
+def _draw_learning_curves(run_dir: str, dirs: list[str]):
+  try:
+    from mjxsort import plots
+    runs = {}
+    for d in dirs:
+      with open(os.path.join(d, "metrics.jsonl")) as f:
+        runs[os.path.basename(d)] = [json.loads(line) for line in f]
+      plots.save_learning_curves(os.path.join(d, "learning_curve.png"), runs[os.path.basename(d)])
+    if len(dirs) > 1:
+      plots.save_learning_curves(os.path.join(run_dir, "learning_curve.png"), runs)
+  except Exception as e:  # noqa: BLE001 - a picture must not fail a finished run
+    print(f"warning: learning curve not drawn: {e}", file=sys.stderr)

@@ -32,8 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
   p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR exactly")
   p.add_argument("--quiet", action="store_true", help="no progress bar")
   p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
-                 help="stop after the first chunk that ends past MIN minutes of wall time (compile "
-                      "included), with a checkpoint; --resume continues exactly")
+                 help="stop, with a checkpoint, at the first chunk boundary from which one more "
+                      "chunk, as long as the last, would end past MIN minutes of wall time (startup "
+                      "and compilation included); --resume continues exactly")
   p.add_argument("--distributed", action="store_true",
                  help="several hosts: call jax.distributed.initialize() first (see README)")
   for name, cls in SECTIONS:
@@ -118,7 +119,9 @@ def main(argv=None):
       config = presets.with_overrides(config, {"train": {k: v for k, v in extra.items() if k == "iterations"}})
     else:
       config = config_from_args(args)
-      run_dir = args.out_dir or os.path.join("runs", f"{args.preset}-seed{config.train.seed}")
+      t = config.train
+      seeds = f"seed{t.seed}" if t.n_seeds == 1 else f"seeds{t.seed}-{t.seed + t.n_seeds - 1}"
+      run_dir = args.out_dir or os.path.join("runs", f"{args.preset}-{seeds}")
       if os.path.isdir(run_dir) and os.listdir(run_dir) and not args.force:
         raise ValueError(f"run directory {run_dir} exists and is not empty; pass --force to "
                          f"replace it, --resume {run_dir} to continue it, or choose --out-dir")

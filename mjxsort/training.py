@@ -44,10 +44,13 @@ class TrainConfig:
   """PRNG seed: the whole run is a function of it."""
   n_devices: int = 0
   """Local devices the scenes are split over (data parallel); 0: the most that divide n_envs."""
+  n_seeds: int = 1
+  """Independent runs trained side by side in one program (vmapped), with seeds seed, seed + 1,
+  ...; each equals the single run of its seed. Runs on one device."""
 
   def __post_init__(self):
     for name in ("iterations", "n_envs", "updates_per_iteration", "chunk_iterations",
-                 "checkpoint_interval", "reset_pool_size"):
+                 "checkpoint_interval", "reset_pool_size", "n_seeds"):
       if getattr(self, name) <= 0:
         raise ValueError(f"TrainConfig.{name} must be positive, got {getattr(self, name)}")
     if self.n_devices < 0:

@@ -173,3 +173,32 @@ def test_evaluate_errors(tmp_path, tiny_checkpoint):
   (broken / "policy.npz").write_bytes((tiny_checkpoint / "policy.npz").read_bytes())
   r = _evaluate(["--policy", str(broken), "--out", str(tmp_path / "o2")])
   assert r.returncode == 2 and "shape" in r.stderr
+
+
+def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_path, tiny_checkpoint):
+  run = tmp_path / "seeds"
+  config = json.loads((tiny_checkpoint / "config.json").read_text())
+  for seed in (5, 6):
+    d = run / f"seed{seed}"
+    d.mkdir(parents=True)
+    config["train"].update(seed=seed, n_seeds=1)
+    (d / "config.json").write_text(json.dumps(config))
+    with np.load(tiny_checkpoint / "policy.npz") as f:
+      params = {k: f[k] for k in f.files}
+    if seed == 6:  # another policy: Q-maps that prefer other pushes
+      params = {k: -v if k.startswith("q/") and "head" in k else v for k, v in params.items()}
+    np.savez(d / "policy.npz", **params)
+  config["train"].update(seed=5, n_seeds=2)
+  (run / "config.json").write_text(json.dumps(config))
+  scenes = _tiny_protocol(tmp_path, 2)
+  r = _evaluate(["--policy", str(run), "--scenes", str(scenes), "--no-adapt"])
+  assert r.returncode == 0, r.stderr
+  out = run / "eval"
+  per_seed = [json.loads((out / f"seed{s}" / "results.json").read_text()) for s in (5, 6)]
+  summary = json.loads((out / "results.json").read_text())["over_seeds"]
+  for k in ("complete_pct", "gmax_mean", "change_pct"):
+    values = [p[k] for p in per_seed]
+    assert summary[k]["mean"] == pytest.approx(np.mean(values)), k
+    assert summary[k]["std"] == pytest.approx(np.std(values)), k
+  text = (out / "results.md").read_text()
+  assert "seed5" in text and "seed6" in text and "Over 2 seeds" in text

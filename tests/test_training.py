@@ -74,6 +74,37 @@ def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
       np.testing.assert_array_equal(a[k], b[k], err_msg=k)
   rows = [json.loads(line) for line in open(part / "metrics.jsonl")]
   assert [r["iteration"] for r in rows] == [10, 20]
+  rows = [json.loads(line) for line in open(full / "metrics.jsonl")]
+  assert rows[0]["compile_s"] > 0 and rows[1]["compile_s"] == 0  # compiled once, reported apart
+
+
+def test_vmapped_seeds_start_as_the_single_runs_of_their_seeds(tmp_path):
+  out = tmp_path / "seeds"
+  r = _cli(SMALL_FLAGS + ["--iterations", "10", "--seed", "3", "--n-seeds", "2", "--out-dir", str(out)])
+  assert r.returncode == 0, r.stderr
+  assert (out / "checkpoint" / "state.npz").exists() and (out / "learning_curve.png").exists()
+  for seed in (3, 4):
+    with open(out / f"seed{seed}" / "config.json") as f:
+      train = json.load(f)["train"]
+    assert (train["seed"], train["n_seeds"]) == (seed, 1)
+    rows = [json.loads(line) for line in open(out / f"seed{seed}" / "metrics.jsonl")]
+    assert [(r["iteration"], r["updates"]) for r in rows] == [(10, 3)]
+    assert rows[0]["compile_s"] > 0  # one program for both seeds, its compile time in each
+  q3, q4 = (np.load(out / f"seed{s}" / "policy.npz")["q/params/head/kernel"] for s in (3, 4))
+  assert not np.allclose(q3, q4)
+  from mjxsort import evaluation
+  with pytest.raises(checkpoint.CheckpointError, match="seed3.*seed4"):
+    evaluation.load_run(str(out))
+  # Each vmapped run starts exactly where the single run of its seed starts. (Their trajectories
+  # then part: vmapping changes float rounding in the physics by ~1e-6, which a grazing push can
+  # amplify to millimetres.)
+  _, _, init, _ = make_train(small_config(seed=4))
+  single = jax.jit(init)(jax.random.PRNGKey(4))
+  both = jax.jit(jax.vmap(init))(jax.vmap(jax.random.PRNGKey)(np.arange(3, 5)))
+  for a, b in zip(jax.tree.leaves((single.learner, single.key)), jax.tree.leaves((both.learner, both.key))):
+    np.testing.assert_array_equal(a, b[1])
+  np.testing.assert_allclose(single.env_state.data.qpos, both.env_state.data.qpos[1], atol=1e-6)
+  np.testing.assert_allclose(single.env_state.obs, both.env_state.obs[1], atol=1e-6)
 
 
 def test_policy_file_roundtrip_and_mismatch_errors(tmp_path):
