@@ -190,7 +190,11 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
     np.savez(d / "policy.npz", **params)
   config["train"].update(seed=5, n_seeds=2)
   (run / "config.json").write_text(json.dumps(config))
-  scenes = _tiny_protocol(tmp_path, 2)
+  # the scenes of the adaptation test above, without adaptation: its compiled "frozen" program
+  scene_list = [sc.Scene(f"s{i}", (sc.SceneObject("cube", 0.02 * i, 0.05), sc.SceneObject("cuboid", 0.0, -0.05, 0.5)))
+                for i in range(2)]
+  scenes = tmp_path / "two.json"
+  scenes.write_text(json.dumps(sc.scenes_to_doc(scene_list)))
   r = _evaluate(["--policy", str(run), "--scenes", str(scenes), "--no-adapt"])
   assert r.returncode == 0, r.stderr
   out = run / "eval"
