@@ -6,6 +6,7 @@ Run directory layout:
   policy.npz               Q-net and mask-net parameters (a few MB)
   checkpoint/state.npz     every leaf of the TrainState, replay included
   checkpoint/meta.json     iteration of the checkpoint
+  seed<N>/                 with --n-seeds > 1: each seed's config.json, metrics.jsonl, policy.npz
 Files are written to a temporary name and renamed, so a crash never leaves a half-written file.
 """
 
@@ -34,6 +35,14 @@ def _atomic_json(path, obj):
   with open(tmp, "w") as f:
     json.dump(obj, f, indent=1)
   os.replace(tmp, path)
+
+
+def seed_dirs(run_dir: str, seed: int, n_seeds: int) -> list[str]:
+  """Where each seed's config, metrics and policy live: the run directory itself for one seed,
+  run_dir/seed<N> for each of several seeds trained side by side."""
+  if n_seeds == 1:
+    return [run_dir]
+  return [os.path.join(run_dir, f"seed{seed + i}") for i in range(n_seeds)]
 
 
 def save_state(run_dir: str, state, iteration: int):

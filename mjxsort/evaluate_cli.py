@@ -114,8 +114,8 @@ def _seed_runs(policy: str) -> list[str]:
     return []
   with open(path) as f:
     train = json.load(f).get("train", {})
-  n, seed = train.get("n_seeds", 1), train.get("seed", 0)
-  return [os.path.join(policy, f"seed{seed + i}") for i in range(n)] if n > 1 else []
+  n = train.get("n_seeds", 1)
+  return checkpoint.seed_dirs(policy, train.get("seed", 0), n) if n > 1 else []
 
 
 def _metric_fields(result: dict) -> dict:

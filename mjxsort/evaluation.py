@@ -71,10 +71,9 @@ def load_run(policy_dir: str):
     except (ValueError, TypeError) as e:
       raise checkpoint.CheckpointError(f"{cfg_path}: {e}") from None
   if config.train.n_seeds > 1:
-    seeds = [f"seed{config.train.seed + i}" for i in range(config.train.n_seeds)]
+    dirs = checkpoint.seed_dirs(policy_dir, config.train.seed, config.train.n_seeds)
     raise checkpoint.CheckpointError(
-        f"{policy_dir} holds {config.train.n_seeds} runs side by side; evaluate each of "
-        f"{', '.join(os.path.join(policy_dir, s) for s in seeds)}")
+        f"{policy_dir} holds {config.train.n_seeds} runs side by side; evaluate each of {', '.join(dirs)}")
   agent = Agent(config.agent, config.net, config.env.n_rotations, config.explore.mask_threshold)
   template = jax.eval_shape(lambda: agent.init(jax.random.PRNGKey(0), config.env.heightmap_size))
   q, mask = checkpoint.load_policy(os.path.join(policy_dir, "policy.npz"), template.q_params,

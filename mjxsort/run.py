@@ -40,15 +40,6 @@ def load_mask_snapshot(agent, learner, path, map_size):
   return learner.replace(mask_params=mask, mask_opt=agent.mask_tx.init(mask))
 
 
-def seed_dirs(run_dir: str, config: RunConfig) -> list[str]:
-  """Where each run's policy, metrics and config live: the run directory itself for one seed,
-  run_dir/seed<N> for each of several vmapped seeds."""
-  tc = config.train
-  if tc.n_seeds == 1:
-    return [run_dir]
-  return [os.path.join(run_dir, f"seed{tc.seed + i}") for i in range(tc.n_seeds)]
-
-
 def _write_config(path: str, config: RunConfig):
   with open(os.path.join(path, "config.json"), "w") as f:
     json.dump(config.to_dict(), f, indent=1)
@@ -88,7 +79,7 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
   key, init, run_chunk = _side_by_side(tc, init, run_chunk)
   template = jax.eval_shape(init, key)
   shardings = state_shardings(mesh, template)
-  dirs = seed_dirs(run_dir, config)
+  dirs = checkpoint.seed_dirs(run_dir, tc.seed, n_seeds)
   if resume:
     try:
       state = jax.device_put(checkpoint.load_state(run_dir, template), shardings)
