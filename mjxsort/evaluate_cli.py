@@ -1,7 +1,8 @@
 """`python evaluate.py`: evaluate a policy on the thesis test protocol (or any scene file).
 
   python evaluate.py --policy RUN_DIR|heuristic|random [--scenes protocol|FILE.json] [--out DIR]
-  (a run of several seeds (--n-seeds): each seed, then mean +- std over them)
+  python evaluate.py --policy RUN_DIR_A RUN_DIR_B ... --out DIR   (separate runs of several seeds)
+  (several seeds, of one --n-seeds run or separate runs: each seed, then mean +- std over them)
   python evaluate.py --compare EVAL_A EVAL_B ...
 """
 
@@ -26,7 +27,9 @@ from mjxsort.evaluation import EvalConfig  # noqa: E402
 
 def build_parser():
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  p.add_argument("--policy", help="training run directory (config.json + policy.npz), heuristic or random")
+  p.add_argument("--policy", nargs="+", metavar="POLICY",
+                 help="training run directory (config.json + policy.npz), heuristic or random; "
+                      "several run directories (seeds of one configuration): each, then mean +- std")
   p.add_argument("--scenes", default="protocol", help="'protocol' (the shipped 40 scenes) or a scene file")
   p.add_argument("--out", default=None, help="output directory (default: <run>/eval or eval-<policy>)")
   p.add_argument("--force", action="store_true", help="overwrite an existing output directory")
@@ -73,16 +76,16 @@ def main(argv=None):
   try:
     eval_config = EvalConfig(**cli.overrides_from_args(args, EvalConfig))
     scene_list = sc.load_scenes(args.scenes)
-    seed_runs = _seed_runs(args.policy)
-    out = args.out or (f"eval-{args.policy}" if args.policy in ("heuristic", "random")
-                       else os.path.join(args.policy, "eval"))
+    policy = " ".join(args.policy)
+    seed_runs = _seed_runs(args.policy[0]) if len(args.policy) == 1 else _separate_runs(args)
+    out = args.out or (f"eval-{policy}" if policy in ("heuristic", "random") else os.path.join(policy, "eval"))
     if os.path.exists(out) and os.listdir(out) and not args.force:
       raise ValueError(f"output directory {out} exists and is not empty; pass --force to overwrite")
   except (ValueError, checkpoint.CheckpointError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
   if not seed_runs:
-    return _evaluate(args, args.policy, eval_config, scene_list, out)
+    return _evaluate(args, policy, eval_config, scene_list, out)
   # several seeds trained side by side: each evaluated on its own, then mean +- std over seeds
   results = {}
   for d in seed_runs:
@@ -95,10 +98,10 @@ def main(argv=None):
   summary = _over_seeds(results)
   with open(os.path.join(out, "results.json"), "w") as f:
     json.dump(dict(over_seeds=summary, per_seed={k: _metric_fields(v) for k, v in results.items()},
-                   policy=args.policy, scenes=args.scenes), f, indent=1)
+                   policy=policy, scenes=args.scenes), f, indent=1)
   table = _seeds_table(results, summary)
   with open(os.path.join(out, "results.md"), "w") as f:
-    f.write(f"# Evaluation of {args.policy} ({len(results)} seeds) on {args.scenes}\n\n{table}\n")
+    f.write(f"# Evaluation of {policy} ({len(results)} seeds) on {args.scenes}\n\n{table}\n")
   print(table)
   print(f"\nwrote {out}/results.md and results.json (each seed in its own directory)")
   return 0
@@ -116,6 +119,22 @@ def _seed_runs(policy: str) -> list[str]:
     train = json.load(f).get("train", {})
   n = train.get("n_seeds", 1)
   return checkpoint.seed_dirs(policy, train.get("seed", 0), n) if n > 1 else []
+
+
+def _separate_runs(args) -> list[str]:
+  """Several --policy run directories: each a single run, with distinct names for the outputs."""
+  runs = args.policy
+  if not args.out:
+    raise ValueError("several --policy run directories need --out")
+  for d in runs:
+    if d in ("heuristic", "random") or not os.path.isfile(os.path.join(d, "config.json")):
+      raise ValueError(f"--policy {d}: several policies must all be run directories (config.json)")
+    if _seed_runs(d):
+      raise ValueError(f"--policy {d} holds several seeds itself; give its seed directories instead")
+  names = [os.path.basename(os.path.normpath(d)) for d in runs]
+  if len(set(names)) < len(names):
+    raise ValueError(f"--policy directories need distinct names for their outputs, got {names}")
+  return list(runs)
 
 
 def _metric_fields(result: dict) -> dict:

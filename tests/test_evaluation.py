@@ -206,3 +206,13 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
     assert summary[k]["std"] == pytest.approx(np.std(values)), k
   text = (out / "results.md").read_text()
   assert "seed5" in text and "seed6" in text and "Over 2 seeds" in text
+  # the same seeds as separate runs (one train.py process each): the same per-seed results
+  seeds = [str(run / "seed5"), str(run / "seed6")]
+  r = _evaluate(["--policy", *seeds, "--scenes", str(scenes), "--no-adapt", "--out", str(tmp_path / "sep")])
+  assert r.returncode == 0, r.stderr
+  separate = json.loads((tmp_path / "sep" / "results.json").read_text())
+  assert separate["per_seed"] == json.loads((out / "results.json").read_text())["per_seed"]
+  r = _evaluate(["--policy", *seeds, "--scenes", str(scenes)])
+  assert r.returncode == 2 and "several --policy run directories need --out" in r.stderr
+  r = _evaluate(["--policy", seeds[0], "heuristic", "--out", str(tmp_path / "mixed")])
+  assert r.returncode == 2 and "must all be run directories" in r.stderr
