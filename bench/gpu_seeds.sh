@@ -4,8 +4,8 @@
 # program is in the compilation cache (same program: the seed is data, not code), so they load it
 # instead of compiling again, and every process trains until the same deadline.
 # Usage: bash bench/gpu_seeds.sh OUT_DIR RUN_DIR N_SEEDS DEADLINE_MIN [train.py flags...]
-#   -> RUN_DIR/seedK (run directories, kept for evaluate.py), OUT_DIR/seedK.tar (< 16 MiB each),
-#      OUT_DIR/seedK_stderr.txt, OUT_DIR/machine.txt
+#   -> RUN_DIR/seedK (run directories, kept for evaluate.py, with train_stderr.txt),
+#      OUT_DIR/seedK.tar of each (< 16 MiB, without the resumable checkpoint), OUT_DIR/machine.txt
 set -u
 out=${1:?usage: bench/gpu_seeds.sh OUT_DIR RUN_DIR N_SEEDS DEADLINE_MIN [train.py flags...]}
 run=${2:?RUN_DIR}
@@ -15,7 +15,7 @@ shift 4
 mkdir -p "$out" "$run"
 export PYTHONUNBUFFERED=1
 # each process takes a share of the GPU's memory instead of JAX's default 75 %
-export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $n, 3))")
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python3 -c "print(round(0.9 / $n, 3))")}
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax-cache}
 { nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; date -u +%FT%TZ;
   python3 -c "import jax, flax; print('jax', jax.__version__, 'flax', flax.__version__)"; } > "$out/machine.txt" 2>&1
@@ -25,17 +25,19 @@ start() {  # start SEED: one train.py process that stops at the common deadline
   left=$(python3 -c "print(round($deadline_min - ($(date +%s) - $t0) / 60, 2))")
   echo "seed $seed starts at $(( $(date +%s) - t0 )) s with --time-limit $left" >&2
   python3 train.py --out-dir "$run/seed$seed" --force --quiet --seed "$seed" --n-seeds 1 \
-    --time-limit "$left" "$@" 2> "$out/seed${seed}_stderr.txt" &
+    --time-limit "$left" "$@" 2> "$out/seed${seed}.log" &
 }
 start 0 "$@"
 first=$!
-until grep -q "compiled the" "$out/seed0_stderr.txt" 2>/dev/null || ! kill -0 $first 2>/dev/null; do sleep 2; done
+until grep -q "compiled the" "$out/seed0.log" 2>/dev/null || ! kill -0 $first 2>/dev/null; do sleep 2; done
 for ((s = 1; s < n; s++)); do start $s "$@"; done
 wait
 echo "all seeds done at $(( $(date +%s) - t0 )) s" >&2
 for ((s = 0; s < n; s++)); do
   d=$run/seed$s
-  tar -cf "$out/seed$s.tar" -C "$d" --exclude checkpoint . 2>> "$out/seed${s}_stderr.txt"
+  mkdir -p "$d"; mv "$out/seed$s.log" "$d/train_stderr.txt"
+  tar -cf "$out/seed$s.tar" -C "$d" --exclude checkpoint .
+  grep -h "compiled the\|stopped\|error" "$d/train_stderr.txt" | sed "s/^/seed $s: /"
   [ -f "$d/metrics.jsonl" ] && echo "seed $s: $(tail -1 "$d/metrics.jsonl")"
 done
 exit 0
