@@ -10,6 +10,7 @@ checkpoint has no target net to spare), the mask net towards the push's change f
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 
@@ -86,8 +87,27 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
   """Runs every scene to its end. kind: "checkpoint", "heuristic" or "random". Returns numpy
   traces with a leading scene axis and a time axis of max_episode_steps. A scene's random stream
   depends only on its id (default: its index), so a scene gives the same result in any batch."""
-  c = env.config
   n_scenes = specs.pos.shape[0]
+  ids = jnp.arange(n_scenes) if scene_ids is None else jnp.asarray(scene_ids)
+  n_dev = sharding.check_visible(eval_config.n_devices)
+  # pad with copies of the first scene so that every device runs as many scenes, then drop them
+  padded = -n_scenes % n_dev
+  take = jnp.concatenate([jnp.arange(n_scenes), jnp.zeros(padded, jnp.int32)])
+  specs, ids = jax.tree.map(lambda x: x[take], (specs, ids))
+  split = sharding.scene_sharded(sharding.make_mesh(n_dev))
+  specs, ids = jax.device_put((specs, ids), split)
+  program = episode_program(env.config, kind, eval_config, run)
+  out = program(specs, ids, (q_params, mask_params))
+  return jax.tree.map(lambda x: np.asarray(x)[:n_scenes], out)
+
+
+@functools.lru_cache(maxsize=8)
+def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, run: RunConfig | None = None):
+  """The jitted evaluation of a batch of scenes: (specs, scene_ids, (q_params, mask_params)) ->
+  traces. The weights are an argument, not constants of the program, so every policy of one
+  configuration (the seeds of a run) runs the same compiled program."""
+  env = BinSortEnv(env_config)
+  c = env_config
   steps = max_episode_steps(c, c.n_objects)
   gamma = run.agent.gamma if run is not None else 0.99
   if kind == "checkpoint":
@@ -125,10 +145,9 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
       mp = optax.apply_updates(mp, tx.update(gm, tx.init(mp))[0])
     return qp, mp
 
-  def one_scene(spec, scene_id):
+  def one_scene(spec, scene_id, params):
     key = jax.random.fold_in(jax.random.PRNGKey(eval_config.seed), scene_id)
     state = env.reset_to(spec)
-    params = (q_params, mask_params)
     frames = jnp.zeros((k_frames,) + state.obs.shape, jnp.float16)
 
     def body(carry, t):
@@ -154,16 +173,7 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
                 steps=final.step_count, frames=frames, initial_active=state.active,
                 adapt_delta=jnp.asarray(delta, jnp.float32))
 
-  ids = jnp.arange(n_scenes) if scene_ids is None else jnp.asarray(scene_ids)
-  n_dev = sharding.check_visible(eval_config.n_devices)
-  # pad with copies of the first scene so that every device runs as many scenes, then drop them
-  padded = -n_scenes % n_dev
-  take = jnp.concatenate([jnp.arange(n_scenes), jnp.zeros(padded, jnp.int32)])
-  specs, ids = jax.tree.map(lambda x: x[take], (specs, ids))
-  split = sharding.scene_sharded(sharding.make_mesh(n_dev))
-  specs, ids = jax.device_put((specs, ids), split)
-  out = jax.jit(jax.vmap(one_scene))(specs, ids)
-  return jax.tree.map(lambda x: np.asarray(x)[:n_scenes], out)
+  return jax.jit(jax.vmap(one_scene, in_axes=(0, 0, None)))
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:

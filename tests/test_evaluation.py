@@ -216,3 +216,22 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
   assert r.returncode == 2 and "several --policy run directories need --out" in r.stderr
   r = _evaluate(["--policy", seeds[0], "heuristic", "--out", str(tmp_path / "mixed")])
   assert r.returncode == 2 and "must all be run directories" in r.stderr
+
+
+def test_policies_of_one_configuration_run_one_compiled_program(tiny_checkpoint):
+  # the scenes and settings of the adaptation test's "frozen" evaluation: its program, if it ran
+  run, q, mask = ev.load_run(str(tiny_checkpoint))
+  scene_list = [sc.Scene(f"s{i}", (sc.SceneObject("cube", 0.02 * i, 0.05), sc.SceneObject("cuboid", 0.0, -0.05, 0.5)))
+                for i in range(2)]
+  env = ev.env_for_scenes(run.env, scene_list)
+  specs = sc.batch_specs(scene_list, env.config)
+  program = ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=False), run)
+  other_q = jax.tree.map(lambda x: -x, q)  # another policy of the same configuration
+  ids = np.arange(2)
+  # the weights are arguments of the program, not constants baked into it
+  assert program.lower(specs, ids, (q, mask)).as_text() == program.lower(specs, ids, (other_q, mask)).as_text()
+  a = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, q, mask)
+  b = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, other_q, mask)
+  assert ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=False), run) is program
+  assert program._cache_size() == 1  # compiled once for both policies
+  assert not np.array_equal(a["action"], b["action"])  # and each ran with its own weights
