@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
-# N seeds of one configuration as N train.py processes sharing one GPU, all ending inside one
-# 10-minute device command. Seed 0 starts alone and compiles; the others start once its training
+# N seeds of one configuration as N train.py processes sharing one GPU, all stopping at one
+# deadline. Seed 0 starts alone and compiles; the others start once its training
 # program is in the compilation cache (same program: the seed is data, not code), so they load it
-# instead of compiling again, and every process trains until the same deadline.
+# instead of compiling again, and every process trains until the same deadline. The processes
+# share the card's throughput (measured: each at a third of one process's speed), so this saves
+# compilation, not training time.
 # Usage: bash bench/gpu_seeds.sh OUT_DIR RUN_DIR N_SEEDS DEADLINE_MIN [train.py flags...]
 #   -> RUN_DIR/seedK (run directories, kept for evaluate.py, with train_stderr.txt),
 #      OUT_DIR/seedK.tar of each (< 16 MiB, without the resumable checkpoint), OUT_DIR/machine.txt

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mjxsort import checkpoint, presets, train_cli
-from mjxsort.training import make_train
+from mjxsort.training import RunConfig, make_train
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -217,3 +217,11 @@ def test_compilation_cache_location_and_switch(tmp_path, monkeypatch):
     assert cli.enable_compilation_cache() == ""
   finally:
     jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_every_preset_is_a_valid_config_that_survives_its_json():
+  for name in presets.PRESETS:
+    config = presets.get(name)
+    assert RunConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config, name
+  with pytest.raises(ValueError, match="unknown preset 'fastest'"):
+    presets.get("fastest")
