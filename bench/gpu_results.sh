@@ -9,8 +9,8 @@ part=${2:?usage: bench/gpu_results.sh OUT_DIR train|eval ...}
 shift 2
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
-{ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; date -u +%FT%TZ;
-  python3 -c "import jax, flax; print('jax', jax.__version__, 'flax', flax.__version__)"; } > "$out/machine.txt" 2>&1
+source "$(dirname "$0")/machine_info.sh"
+machine_info "$out/machine.txt"
 if [ "$part" = train ]; then
   run=/tmp/run
   rm -rf "$run"

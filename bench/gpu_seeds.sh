@@ -14,19 +14,24 @@ run=${2:?RUN_DIR}
 n=${3:?N_SEEDS}
 deadline_min=${4:?DEADLINE_MIN}
 shift 4
+for ((s = 0; s < n; s++)); do  # never replace an earlier run's files
+  if [ -n "$(ls -A "$run/seed$s" 2>/dev/null)" ]; then
+    echo "error: $run/seed$s exists and is not empty; choose another RUN_DIR" >&2; exit 2
+  fi
+done
 mkdir -p "$out" "$run"
 export PYTHONUNBUFFERED=1
 # each process takes a share of the GPU's memory instead of JAX's default 75 %
 export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python3 -c "print(round(0.9 / $n, 3))")}
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/runs/jax-cache}
-{ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; date -u +%FT%TZ;
-  python3 -c "import jax, flax; print('jax', jax.__version__, 'flax', flax.__version__)"; } > "$out/machine.txt" 2>&1
+source "$(dirname "$0")/machine_info.sh"
+machine_info "$out/machine.txt"
 t0=$(date +%s)
 start() {  # start SEED: one train.py process that stops at the common deadline
   local seed=$1 left; shift
   left=$(python3 -c "print(round($deadline_min - ($(date +%s) - $t0) / 60, 2))")
   echo "seed $seed starts at $(( $(date +%s) - t0 )) s with --time-limit $left" >&2
-  python3 train.py --out-dir "$run/seed$seed" --force --quiet --seed "$seed" --n-seeds 1 \
+  python3 train.py --out-dir "$run/seed$seed" --quiet --seed "$seed" --n-seeds 1 \
     --time-limit "$left" "$@" 2> "$out/seed${seed}.log" &
 }
 start 0 "$@"
