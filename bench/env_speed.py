@@ -1,7 +1,7 @@
 """Environment throughput: pushes/s (push + settle + heightmap + reward) per batch size, the
 single-push latency, and the split between physics and heightmap.
 
-  python bench/env_speed.py [--batches 1,64,256,1024,4096] [--size 224]
+  python bench/env_speed.py [--batches 1,64,256,1024,4096] [--size 224] [--set timestep=0.01 ...]
 """
 
 import argparse
@@ -27,11 +27,19 @@ def main():
   p.add_argument("--size", type=int, default=224)
   p.add_argument("--rows-per-chunk", type=int, default=0, help="0: pick by batch size")
   p.add_argument("--split-batch", type=int, default=0, help="batch at which physics and heightmap are timed apart")
+  p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                 help="EnvConfig field override, e.g. --set push_steps=16 (repeatable)")
   args = p.parse_args()
+  overrides = {}
+  for item in args.set:
+    name, _, value = item.partition("=")
+    if name not in EnvConfig.__dataclass_fields__ or not value:
+      raise ValueError(f"--set {item!r}: expected FIELD=VALUE with an EnvConfig field")
+    overrides[name] = type(getattr(EnvConfig(), name))(value)
   explore = exploration.ExploreConfig()
   for batch in (int(b) for b in args.batches.split(",")):
     rows = args.rows_per_chunk or (28 if batch <= 256 else 8 if batch <= 1024 else 4)
-    config = EnvConfig(heightmap_size=args.size, ray_rows_per_chunk=rows)
+    config = EnvConfig(heightmap_size=args.size, ray_rows_per_chunk=rows, **overrides)
     env = BinSortEnv(config)
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
@@ -48,7 +56,8 @@ def main():
          substeps=config.push_substeps, pushes_per_s=batch / best, step_ms=best * 1e3,
          physics_ms=physics_s * 1e3, heightmap_ms=heightmap_s * 1e3, compile_s=compile_s,
          config={k: v for k, v in dataclasses.asdict(config).items()
-                 if k in ("timestep", "solver_iterations", "push_steps", "settle_steps")})
+                 if k in ("timestep", "solver_iterations", "ls_iterations", "descend_steps", "push_steps",
+                           "lift_steps", "settle_steps")})
 
 
 if __name__ == "__main__":

@@ -47,7 +47,10 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
   first); a clear diagonal push of an object whose straight push is blocked or infeasible (near a
   wall the diagonal start needs less room behind the object); a sideways push of such an object; a
   blocked goal push; any other sideways push. After a push without change it samples among the
-  feasible candidates, favouring the better classes, so that it does not repeat a useless push."""
+  feasible candidates, favouring the better classes, so that it does not repeat a useless push.
+  Of two sidesteps it prefers the one towards the centre line, and it does not sidestep an object
+  into the wall (the objects it could not sort were stuck in the corners of the wrong region,
+  docs/RESULTS.md)."""
   c = env.config
   k = c.n_rotations
   qpos = state.data.qpos.reshape(c.n_objects, 7)
@@ -98,14 +101,19 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
       s < across[..., None] + across_j + 0.005)
   blocked = jnp.any(in_corridor & jnp.where(is_toward[..., None], other_type, True), -1)
   room = c.half_size - jnp.sum(pos[:, None] * direction, -1) - along          # free space to the wall
-  blocked = blocked | (~is_toward & (room < 0.03))
+  # A sidestep away from the centre line that would end within a finger width of the wall counts as
+  # blocked: an object in a corner of the wrong region has no room behind it for any goal push.
+  outward = ~is_toward & (jnp.sum(pos[:, None] * direction, -1) > 0)
+  blocked = blocked | (~is_toward & (room < 0.03)) | (outward & (room < c.push_length + c.finger_width))
   goal_blocked = blocked[:, 0] | ~feasible[:, 0]
   klass = jnp.where(is_goal, jnp.where(blocked, _BLOCKED_GOAL, _CLEAR_GOAL),
                     jnp.where(is_toward,
                               jnp.where(blocked | ~goal_blocked[:, None], jnp.inf, _CLEAR_DIAGONAL),
                               jnp.where(blocked, jnp.inf,
                                         jnp.where(goal_blocked[:, None], _SIDESTEP_BLOCKED, _SIDESTEP_OTHER))))
-  score = jnp.where(feasible, klass + jnp.clip(distance[:, None], 0, 0.99), jnp.inf).ravel()
+  # Within a class, nearer the goal first; of two sidesteps, the one towards the centre line.
+  within = jnp.clip(distance[:, None] + jnp.where(outward, 0.25, 0.0), 0, 0.99)
+  score = jnp.where(feasible, klass + within, jnp.inf).ravel()
   logits = jnp.where(jnp.isfinite(score), -2.0 * score, -jnp.inf)
   sampled = jax.random.categorical(key, logits)
   pick = jnp.where(state.no_change_count > 0, sampled, jnp.argmin(score))

@@ -145,3 +145,21 @@ def test_heuristic_and_random_policies_on_tiny_protocol_subset():
     results[name] = (float(np.mean(np.asarray(final.terminal))), float(np.mean(np.asarray(final.sorted_count))))
   assert results["heuristic"][1] >= 2.5 and results["random"][1] <= 1.0, results
   assert results["heuristic"][0] > results["random"][0], results
+
+
+def test_heuristic_sidesteps_a_blocked_object_towards_the_centre_line():
+  """Hand-built: a cube in the wrong (right) region at y = 0.12 and a cuboid beside it at x = 0.08,
+  so each blocks the other's goal push. The cuboid (nearer its goal) must be sidestepped, and
+  towards the centre line (-y, rotation 3 of 4), not into the +y wall, where it would end 1 cm from
+  the wall in a corner of the table (the failure in docs/RESULTS.md). Both sidesteps used to tie
+  and the +y one won."""
+  env = tiny_env(n_cubes=1, n_cuboids=1)
+  scene = scenes.Scene("blocked", (scenes.SceneObject("cube", 0.15, 0.12, 0.0),
+                                   scenes.SceneObject("cuboid", 0.08, 0.12, 0.0)))
+  state = jax.jit(env.reset_to)(jax.tree.map(lambda x: x[0], scenes.batch_specs([scene], env.config)))
+  assert np.asarray(state.active).all()
+  action = np.asarray(jax.jit(lambda s: policies.heuristic_action(env, s, jax.random.PRNGKey(0)))(state))
+  c = env.config
+  x, y = (c.pixel_size * (action[2] + 0.5) - c.half_size, c.pixel_size * (action[1] + 0.5) - c.half_size)
+  assert action[0] == 3, action                      # -y: 3 * 90 degrees from +x
+  assert abs(x - 0.08) < 0.04 and y > 0.14, (x, y)    # the finger starts on the cuboid's +y side
