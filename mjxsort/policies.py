@@ -48,9 +48,9 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
   wall the diagonal start needs less room behind the object); a sideways push of such an object; a
   blocked goal push; any other sideways push. After a push without change it samples among the
   feasible candidates, favouring the better classes, so that it does not repeat a useless push.
-  Of two sidesteps it prefers the one towards the centre line, and it does not sidestep an object
-  into the wall (the objects it could not sort were stuck in the corners of the wrong region,
-  docs/RESULTS.md)."""
+  Of two sidesteps it prefers the one away from the object blocking the goal push (with none beside
+  it, the one towards the centre line), and it does not sidestep an object into the wall (the
+  objects it could not sort were stuck in the corners of the wrong region, docs/RESULTS.md)."""
   c = env.config
   k = c.n_rotations
   qpos = state.data.qpos.reshape(c.n_objects, 7)
@@ -103,7 +103,8 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
   room = c.half_size - jnp.sum(pos[:, None] * direction, -1) - along          # free space to the wall
   # A sidestep away from the centre line that would end within a finger width of the wall counts as
   # blocked: an object in a corner of the wrong region has no room behind it for any goal push.
-  outward = ~is_toward & (jnp.sum(pos[:, None] * direction, -1) > 0)
+  # (an object within 5 mm of the centre line has no outward side: float noise must not pick one)
+  outward = ~is_toward & (jnp.sum(pos[:, None] * direction, -1) > 0.005)
   blocked = blocked | (~is_toward & (room < 0.03)) | (outward & (room < c.push_length + c.finger_width))
   goal_blocked = blocked[:, 0] | ~feasible[:, 0]
   klass = jnp.where(is_goal, jnp.where(blocked, _BLOCKED_GOAL, _CLEAR_GOAL),
@@ -111,8 +112,15 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
                               jnp.where(blocked | ~goal_blocked[:, None], jnp.inf, _CLEAR_DIAGONAL),
                               jnp.where(blocked, jnp.inf,
                                         jnp.where(goal_blocked[:, None], _SIDESTEP_BLOCKED, _SIDESTEP_OTHER))))
-  # Within a class, nearer the goal first; of two sidesteps, the one towards the centre line.
-  within = jnp.clip(distance[:, None] + jnp.where(outward, 0.25, 0.0), 0, 0.99)
+  # Of two sidesteps, the one away from the nearest object that blocks the goal push (otherwise it
+  # steps back into the same lane), or, with none beside it, the one towards the centre line.
+  goal_blockers = in_corridor[:, 0] & other_type[:, 0]                      # (n, n)
+  nearest = jnp.argmin(jnp.where(goal_blockers, t[:, 0], jnp.inf), -1)
+  blocker_dy = jnp.where(jnp.any(goal_blockers, -1), pos[nearest, 1] - pos[:, 1], 0.0)
+  toward_blocker = direction[..., 1] * blocker_dy[:, None] > 0
+  worse_side = ~is_toward & jnp.where(jnp.abs(blocker_dy)[:, None] > 1e-3, toward_blocker, outward)
+  # Within a class, nearer the goal first.
+  within = jnp.clip(distance[:, None] + jnp.where(worse_side, 0.25, 0.0), 0, 0.99)
   score = jnp.where(feasible, klass + within, jnp.inf).ravel()
   logits = jnp.where(jnp.isfinite(score), -2.0 * score, -jnp.inf)
   sampled = jax.random.categorical(key, logits)

@@ -163,3 +163,18 @@ def test_heuristic_sidesteps_a_blocked_object_towards_the_centre_line():
   x, y = (c.pixel_size * (action[2] + 0.5) - c.half_size, c.pixel_size * (action[1] + 0.5) - c.half_size)
   assert action[0] == 3, action                      # -y: 3 * 90 degrees from +x
   assert abs(x - 0.08) < 0.04 and y > 0.14, (x, y)    # the finger starts on the cuboid's +y side
+
+
+def test_heuristic_sidesteps_away_from_the_object_that_blocks_the_goal_push():
+  """Hand-built, below the centre line: a cuboid at (0, -0.06) whose +x push is blocked by a cube
+  at (0.07, -0.04), 2 cm to its +y side. Stepping towards the centre line (+y) would put it back
+  in the cube's lane; the heuristic must step it away (-y, rotation 3 of 4)."""
+  env = tiny_env(n_cubes=1, n_cuboids=1)
+  scene = scenes.Scene("lane", (scenes.SceneObject("cube", 0.07, -0.04, 0.0),
+                                scenes.SceneObject("cuboid", 0.0, -0.06, 0.0)))
+  state = jax.jit(env.reset_to)(jax.tree.map(lambda x: x[0], scenes.batch_specs([scene], env.config)))
+  action = np.asarray(jax.jit(lambda s: policies.heuristic_action(env, s, jax.random.PRNGKey(0)))(state))
+  c = env.config
+  x, y = (c.pixel_size * (action[2] + 0.5) - c.half_size, c.pixel_size * (action[1] + 0.5) - c.half_size)
+  assert action[0] == 3, action
+  assert abs(x) < 0.04 and y > -0.04, (x, y)        # the finger starts on the cuboid's +y side
