@@ -100,11 +100,12 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
   in_corridor = other & (t > 0) & (t < reach + along[..., None] + along_j + 0.01) & (
       s < across[..., None] + across_j + 0.005)
   blocked = jnp.any(in_corridor & jnp.where(is_toward[..., None], other_type, True), -1)
-  room = c.half_size - jnp.sum(pos[:, None] * direction, -1) - along          # free space to the wall
+  out_along = jnp.sum(pos[:, None] * direction, -1)           # how far out from the centre, along the push
+  room = c.half_size - out_along - along                                     # free space to the wall
   # A sidestep away from the centre line that would end within a finger width of the wall counts as
   # blocked: an object in a corner of the wrong region has no room behind it for any goal push.
   # (an object within 5 mm of the centre line has no outward side: float noise must not pick one)
-  outward = ~is_toward & (jnp.sum(pos[:, None] * direction, -1) > 0.005)
+  outward = ~is_toward & (out_along > 0.005)
   blocked = blocked | (~is_toward & (room < 0.03)) | (outward & (room < c.push_length + c.finger_width))
   goal_blocked = blocked[:, 0] | ~feasible[:, 0]
   klass = jnp.where(is_goal, jnp.where(blocked, _BLOCKED_GOAL, _CLEAR_GOAL),

@@ -147,21 +147,26 @@ def test_heuristic_and_random_policies_on_tiny_protocol_subset():
   assert results["heuristic"][0] > results["random"][0], results
 
 
+def _heuristic_push(*objects):
+  """The heuristic's first push on a tiny 4-rotation scene of one cube and one cuboid: rotation
+  and the world x, y of the start pixel's centre (the heightmap convention, written out here)."""
+  env = tiny_env(n_cubes=1, n_cuboids=1)
+  state = jax.jit(env.reset_to)(jax.tree.map(lambda x: x[0], scenes.batch_specs([scenes.Scene("s", objects)], env.config)))
+  assert np.asarray(state.active).all()
+  action = np.asarray(jax.jit(lambda s: policies.heuristic_action(env, s, jax.random.PRNGKey(0)))(state))
+  c = env.config
+  return int(action[0]), c.pixel_size * (action[2] + 0.5) - c.half_size, c.pixel_size * (action[1] + 0.5) - c.half_size
+
+
 def test_heuristic_sidesteps_a_blocked_object_towards_the_centre_line():
   """Hand-built: a cube in the wrong (right) region at y = 0.12 and a cuboid beside it at x = 0.08,
   so each blocks the other's goal push. The cuboid (nearer its goal) must be sidestepped, and
   towards the centre line (-y, rotation 3 of 4), not into the +y wall, where it would end 1 cm from
   the wall in a corner of the table (the failure in docs/RESULTS.md). Both sidesteps used to tie
   and the +y one won."""
-  env = tiny_env(n_cubes=1, n_cuboids=1)
-  scene = scenes.Scene("blocked", (scenes.SceneObject("cube", 0.15, 0.12, 0.0),
-                                   scenes.SceneObject("cuboid", 0.08, 0.12, 0.0)))
-  state = jax.jit(env.reset_to)(jax.tree.map(lambda x: x[0], scenes.batch_specs([scene], env.config)))
-  assert np.asarray(state.active).all()
-  action = np.asarray(jax.jit(lambda s: policies.heuristic_action(env, s, jax.random.PRNGKey(0)))(state))
-  c = env.config
-  x, y = (c.pixel_size * (action[2] + 0.5) - c.half_size, c.pixel_size * (action[1] + 0.5) - c.half_size)
-  assert action[0] == 3, action                      # -y: 3 * 90 degrees from +x
+  rotation, x, y = _heuristic_push(scenes.SceneObject("cube", 0.15, 0.12, 0.0),
+                                   scenes.SceneObject("cuboid", 0.08, 0.12, 0.0))
+  assert rotation == 3, rotation                      # -y: 3 * 90 degrees from +x
   assert abs(x - 0.08) < 0.04 and y > 0.14, (x, y)    # the finger starts on the cuboid's +y side
 
 
@@ -169,12 +174,7 @@ def test_heuristic_sidesteps_away_from_the_object_that_blocks_the_goal_push():
   """Hand-built, below the centre line: a cuboid at (0, -0.06) whose +x push is blocked by a cube
   at (0.07, -0.04), 2 cm to its +y side. Stepping towards the centre line (+y) would put it back
   in the cube's lane; the heuristic must step it away (-y, rotation 3 of 4)."""
-  env = tiny_env(n_cubes=1, n_cuboids=1)
-  scene = scenes.Scene("lane", (scenes.SceneObject("cube", 0.07, -0.04, 0.0),
-                                scenes.SceneObject("cuboid", 0.0, -0.06, 0.0)))
-  state = jax.jit(env.reset_to)(jax.tree.map(lambda x: x[0], scenes.batch_specs([scene], env.config)))
-  action = np.asarray(jax.jit(lambda s: policies.heuristic_action(env, s, jax.random.PRNGKey(0)))(state))
-  c = env.config
-  x, y = (c.pixel_size * (action[2] + 0.5) - c.half_size, c.pixel_size * (action[1] + 0.5) - c.half_size)
-  assert action[0] == 3, action
+  rotation, x, y = _heuristic_push(scenes.SceneObject("cube", 0.07, -0.04, 0.0),
+                                   scenes.SceneObject("cuboid", 0.0, -0.06, 0.0))
+  assert rotation == 3, rotation
   assert abs(x) < 0.04 and y > -0.04, (x, y)        # the finger starts on the cuboid's +y side
