@@ -54,8 +54,11 @@ def main(argv=None):
       scene = match[0]
     else:
       scene = scene_list[0]
-    config = EnvConfig(**cli.overrides_from_args(args, EnvConfig, "env_"),
-                       n_cubes=scene.n_cubes, n_cuboids=scene.n_cuboids)
+    # slots for every scene of the file, as evaluate.py makes them: the parked slots take part in
+    # the physics' float rounding, so only the same slots replay an evaluation trace push for push
+    n_cubes, n_cuboids = scenes.slots_needed(scene_list)
+    config = EnvConfig(**cli.overrides_from_args(args, EnvConfig, "env_"), n_cubes=n_cubes,
+                       n_cuboids=n_cuboids)
     actions = parse_actions(args.actions)
     from mjxsort.env.sorting_env import BinSortEnv
     env = BinSortEnv(config)

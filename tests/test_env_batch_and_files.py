@@ -101,7 +101,9 @@ def test_scene_needs_enough_slots():
 def test_play_cli_writes_steps_and_pngs(tmp_path):
   scene = {"format": "mjxsort-scenes/1", "scenes": [
       {"name": "one", "objects": [{"type": "cube", "x": -0.08, "y": 0.0, "yaw": 0.0},
-                                  {"type": "cuboid", "x": 0.05, "y": 0.1, "yaw": 0.0}]}]}
+                                  {"type": "cuboid", "x": 0.05, "y": 0.1, "yaw": 0.0}]},
+      {"name": "two", "objects": [{"type": "cube", "x": 0.0, "y": 0.0, "yaw": 0.0},
+                                  {"type": "cube", "x": 0.1, "y": 0.0, "yaw": 0.0}]}]}
   f = tmp_path / "s.json"
   f.write_text(json.dumps(scene))
   out = tmp_path / "out"
@@ -113,6 +115,10 @@ def test_play_cli_writes_steps_and_pngs(tmp_path):
   steps = json.loads((out / "steps.json").read_text())["steps"]
   assert [s["reward"] for s in steps] == [2.0, -0.5]
   assert steps[0]["objects_sorted"] == 1 and not steps[0]["objects"][0]["active"]
+  # slots for every scene of the file, as evaluate.py makes them (2 cubes, 1 cuboid), so that an
+  # evaluation trace replays push for push
+  assert [o["type"] for o in steps[0]["objects"]] == ["cube", "cube", "cuboid"]
+  assert not steps[0]["objects"][1]["active"]
   assert (out / "step_001.png").stat().st_size > 1000
   r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)  # refuses to overwrite
   assert r.returncode != 0 and "exists" in r.stderr

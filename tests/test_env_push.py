@@ -155,12 +155,11 @@ def test_out_of_range_action_raises(env11):
 
 
 
-def test_push_height_is_taken_where_the_finger_comes_down():
-  """At a border pixel the finger comes down at the start clipped to the walls (with a 1 cm wall
-  margin at 32 x 32: one pixel further in), and the push-height window must be taken there. A
-  cuboid 2 cm high whose end reaches that window but not the border pixel's window sets the
-  height."""
-  env = tiny_env(n_cubes=1, n_cuboids=1, wall_margin=0.01)
+def test_push_height_is_taken_where_the_finger_comes_down(env11):
+  """At a border pixel the finger comes down at the start clipped to the walls (1 cm inside at
+  32 x 32: one pixel further in), and the push-height window must be taken there. A cuboid 2 cm
+  high whose end reaches that window but not the border pixel's window sets the height."""
+  env = env11
   reset_to, _ = jitted(env)
   c = env.config
   limit = c.half_size - c.finger_width / 2 - c.wall_margin
@@ -177,11 +176,13 @@ def test_push_height_is_taken_where_the_finger_comes_down():
   np.testing.assert_allclose(float(bottom), 0.02 + c.push_clearance, atol=1e-3)
 
 
-def test_an_object_next_to_the_wall_of_the_wrong_region_can_be_pushed_out(env11):
+@pytest.mark.parametrize("wall_margin, pushed_out", [(0.002, True), (0.01, False)])
+def test_an_object_next_to_the_wall_of_the_wrong_region_can_be_pushed_out(wall_margin, pushed_out):
   """A cube dropped at the edge of the centre region (x = 0.155, 2.5 cm from the wall of the
-  cuboids' region): the finger fits behind it, comes down on the table and pushes it ~4.5 cm back
-  towards the middle. (With the former 1 cm wall margin the clipped start lay over the cube, the
-  finger rode over it and the scene could not be completed.)"""
+  cuboids' region). With a 2 mm wall margin the finger fits behind it, comes down on the table and
+  pushes it ~4.5 cm back towards the middle; with the default 1 cm the clipped start lies over the
+  cube and the finger rides over it (the scene cannot be completed)."""
+  env11 = tiny_env(n_cubes=1, n_cuboids=1, wall_margin=wall_margin)
   reset_to, step = jitted(env11)
   c = env11.config
   state = reset_to(spec(env11, {0: (0.155, 0.0, 0.0)}))
@@ -189,6 +190,10 @@ def test_an_object_next_to_the_wall_of_the_wrong_region_can_be_pushed_out(env11)
   row, _ = hm.world_to_pixel(c, 0.0, before[1])
   action = np.array([c.n_rotations // 2, row, c.heightmap_size - 1], np.int32)  # -x from the border
   _, _, bottom = env11.push_geometry(state.obs, action)
-  assert float(bottom) < 0.01  # the finger comes down on the table, behind the cube
   after = np.asarray(env11.object_positions(step(state, action).data))[0]
-  assert before[0] - after[0] > 0.035, (before, after)
+  if pushed_out:
+    assert float(bottom) < 0.01  # the finger comes down on the table, behind the cube
+    assert before[0] - after[0] > 0.035, (before, after)
+  else:
+    assert float(bottom) > 0.04  # on top of the cube
+    assert abs(before[0] - after[0]) < 0.005, (before, after)

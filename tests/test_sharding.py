@@ -48,7 +48,8 @@ env = ev.env_for_scenes(cfg.env, scene_list)
 specs = sc.batch_specs(scene_list, env.config)
 for n in (1, 4):
   traces = ev.run_episodes(env, specs, "heuristic", ev.EvalConfig(n_devices=n))
-  results[f"eval{n}"] = dict(sorted=traces["sorted"].tolist(), steps=traces["steps"].tolist())
+  results[f"eval{n}"] = dict(sorted=traces["sorted"].tolist(), steps=traces["steps"].tolist(),
+                             first_actions=traces["action"][:, :3].tolist())
 print("RESULT " + json.dumps(results))
 """
 
@@ -86,4 +87,9 @@ def test_one_and_four_devices_agree():
   # ...and the data-parallel update on one batch agrees tightly with the 1-device update.
   for a, b in zip(out["update1"], out["update4"]):
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
-  assert out["eval1"] == out["eval4"]
+  # Evaluation split over devices: a scene sent to the wrong slot, or a padding copy leaking in,
+  # changes its first pushes; a float flip late in an episode may cost or save a push.
+  e1, e4 = out["eval1"], out["eval4"]
+  assert e1["first_actions"] == e4["first_actions"]
+  assert e1["sorted"] == e4["sorted"]
+  assert all(abs(a - b) <= 2 for a, b in zip(e1["steps"], e4["steps"])), (e1["steps"], e4["steps"])
