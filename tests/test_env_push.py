@@ -159,19 +159,18 @@ def test_push_height_is_taken_where_the_finger_comes_down(env11):
   """At a border pixel the finger comes down at the start clipped to the walls (1 cm inside at
   32 x 32: one pixel further in), and the push-height window must be taken there. A cuboid 2 cm
   high whose end reaches that window but not the border pixel's window sets the height."""
-  env = env11
-  reset_to, _ = jitted(env)
-  c = env.config
+  reset_to, _ = jitted(env11)
+  c = env11.config
   limit = c.half_size - c.finger_width / 2 - c.wall_margin
   k = c.window_half_pixels
-  state = reset_to(spec(env, {1: (-0.13, 0.0, 0.0)}))  # slot 1: the cuboid, x in [-0.17, -0.09]
+  state = reset_to(spec(env11, {1: (-0.13, 0.0, 0.0)}))  # slot 1: the cuboid, x in [-0.17, -0.09]
   row, _ = hm.world_to_pixel(c, 0.0, 0.0)
   start_row, start_col = hm.world_to_pixel(c, -limit, 0.0)
   assert start_col == 1 and k == 1  # the geometry this test is about
   heights = np.asarray(state.obs)
   # only the window at the clipped start sees the cuboid
   assert heights[row - k:row + k + 1, :k + 1].max() < 0.005 and heights[row, start_col + k] > 0.015
-  start, _, bottom = env.push_geometry(state.obs, np.array([0, row, 0], np.int32))
+  start, _, bottom = env11.push_geometry(state.obs, np.array([0, row, 0], np.int32))
   np.testing.assert_allclose(np.asarray(start), [-limit, hm.pixel_to_world(c, row, 0)[1]], atol=1e-6)
   np.testing.assert_allclose(float(bottom), 0.02 + c.push_clearance, atol=1e-3)
 
@@ -182,15 +181,15 @@ def test_an_object_next_to_the_wall_of_the_wrong_region_can_be_pushed_out(wall_m
   cuboids' region). With a 2 mm wall margin the finger fits behind it, comes down on the table and
   pushes it ~4.5 cm back towards the middle; with the default 1 cm the clipped start lies over the
   cube and the finger rides over it (the scene cannot be completed)."""
-  env11 = tiny_env(n_cubes=1, n_cuboids=1, wall_margin=wall_margin)
-  reset_to, step = jitted(env11)
-  c = env11.config
-  state = reset_to(spec(env11, {0: (0.155, 0.0, 0.0)}))
-  before = np.asarray(env11.object_positions(state.data))[0]
+  env = tiny_env(n_cubes=1, n_cuboids=1, wall_margin=wall_margin)
+  reset_to, step = jitted(env)
+  c = env.config
+  state = reset_to(spec(env, {0: (0.155, 0.0, 0.0)}))
+  before = np.asarray(env.object_positions(state.data))[0]
   row, _ = hm.world_to_pixel(c, 0.0, before[1])
   action = np.array([c.n_rotations // 2, row, c.heightmap_size - 1], np.int32)  # -x from the border
-  _, _, bottom = env11.push_geometry(state.obs, action)
-  after = np.asarray(env11.object_positions(step(state, action).data))[0]
+  _, _, bottom = env.push_geometry(state.obs, action)
+  after = np.asarray(env.object_positions(step(state, action).data))[0]
   if pushed_out:
     assert float(bottom) < 0.01  # the finger comes down on the table, behind the cube
     assert before[0] - after[0] > 0.035, (before, after)
