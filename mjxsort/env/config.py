@@ -52,8 +52,7 @@ class EnvConfig:
   wall_margin: float = 0.01
   """Push ends are clipped so that the finger's face stays this far inside the walls. (2 mm lets
   the finger behind objects dropped near the wall of the wrong region: the heuristic completes
-  97.5 % of the protocol at 64 x 64 instead of 87.5 %, but `--preset tiny` did not learn with it;
-  docs/RESULTS.md.)"""
+  97.5 % of the protocol at 64 x 64 instead of 87.5 %; not the default yet, docs/RESULTS.md.)"""
 
   # --- physics ---------------------------------------------------------------------------------
   timestep: float = 0.008
