@@ -175,13 +175,14 @@ def test_push_height_is_taken_where_the_finger_comes_down(env11):
   np.testing.assert_allclose(float(bottom), 0.02 + c.push_clearance, atol=1e-3)
 
 
-@pytest.mark.parametrize("wall_margin, pushed_out", [(0.002, True), (0.01, False)])
-def test_an_object_next_to_the_wall_of_the_wrong_region_can_be_pushed_out(wall_margin, pushed_out):
+# {} is the default 1 cm margin: the cached env11, compiled once for the whole module
+@pytest.mark.parametrize("margin, pushed_out", [({"wall_margin": 0.002}, True), ({}, False)])
+def test_an_object_next_to_the_wall_of_the_wrong_region_can_be_pushed_out(margin, pushed_out):
   """A cube dropped at the edge of the centre region (x = 0.155, 2.5 cm from the wall of the
   cuboids' region). With a 2 mm wall margin the finger fits behind it, comes down on the table and
-  pushes it ~4.5 cm back towards the middle; with the default 1 cm the clipped start lies over the
-  cube and the finger rides over it (the scene cannot be completed)."""
-  env = tiny_env(n_cubes=1, n_cuboids=1, wall_margin=wall_margin)
+  pushes it more than 3.5 cm back towards the middle; with the default 1 cm the clipped start lies
+  over the cube and the finger rides over it (the scene cannot be completed)."""
+  env = tiny_env(n_cubes=1, n_cuboids=1, **margin)
   reset_to, step = jitted(env)
   c = env.config
   state = reset_to(spec(env, {0: (0.155, 0.0, 0.0)}))
