@@ -55,6 +55,12 @@ class AgentConfig:
   """Mask-net Adam learning rate."""
   mask_snapshot: str | None = None
   """Directory of a checkpoint whose mask net is loaded at the start (None: train from scratch)."""
+  update_splits: int = 1
+  """Compute each update's gradients on this many equal parts of the batch, one after another, and
+  average them: the same update up to float rounding (the nets have no batch statistics) with
+  about 1/N of the activation memory. The batch size must divide by it. At 224 x 224 a float32
+  update of batch 15 needs ~28 GiB of working memory on a CPU, in 5 parts ~4 GiB. Without the
+  flag, train.py raises it by itself when the compiled program does not fit the free memory."""
 
   def __post_init__(self):
     if not 0.0 <= self.gamma < 1.0:
@@ -67,6 +73,8 @@ class AgentConfig:
       raise ValueError(f"AgentConfig.target must be double, plain or none, got {self.target!r}")
     if self.loss not in ("huber", "mse"):
       raise ValueError(f"AgentConfig.loss must be huber or mse, got {self.loss!r}")
+    if self.update_splits < 1:
+      raise ValueError(f"AgentConfig.update_splits must be >= 1, got {self.update_splits}")
 
 
 @struct.dataclass
@@ -84,6 +92,27 @@ def pick(q_maps: jax.Array, action: jax.Array) -> jax.Array:
   """Q of the executed action: q_maps (B, H, W, K), action (B, 3) = (r, row, col) -> (B,)."""
   b = jnp.arange(q_maps.shape[0])
   return q_maps[b, action[:, 1], action[:, 2], action[:, 0]]
+
+
+def mean_value_and_grad(loss_fn, params, data, splits: int):
+  """jax.value_and_grad(loss_fn, has_aux=True)(params, data) for a loss_fn that returns the mean
+  over the leading (batch) axis of `data` and a per-sample aux, computed on `splits` equal parts
+  in sequence (lax.scan) so that only one part's activations are alive at a time."""
+  if splits == 1:
+    return jax.value_and_grad(loss_fn, has_aux=True)(params, data)
+  batch = jax.tree.leaves(data)[0].shape[0]
+  if batch % splits:
+    raise ValueError(f"update_splits = {splits} does not divide the batch size {batch}")
+  parts = jax.tree.map(lambda a: a.reshape((splits, batch // splits) + a.shape[1:]), data)
+
+  def one_part(total, part):
+    (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, part)
+    return jax.tree.map(jnp.add, total, (loss, grads)), aux
+
+  zero = (jnp.zeros(()), jax.tree.map(jnp.zeros_like, params))
+  (loss, grads), aux = jax.lax.scan(one_part, zero, parts)
+  mean = jax.tree.map(lambda x: x / splits, (loss, grads))
+  return (mean[0], jax.tree.map(lambda a: a.reshape((batch,) + a.shape[2:]), aux)), mean[1]
 
 
 def td_loss(config: AgentConfig, prediction, target):
@@ -157,20 +186,25 @@ class Agent:
     """One gradient step of the Q-net, then of the mask net, on the same batch."""
     y = jax.lax.stop_gradient(self.targets(learner, batch))
 
-    def q_loss(params):
-      q_sa = pick(self.q_maps(params, batch.obs), batch.action)
-      return jnp.mean(td_loss(self.config, q_sa, y)), q_sa
+    splits = self.config.update_splits
 
-    (loss, q_sa), grads = jax.value_and_grad(q_loss, has_aux=True)(learner.q_params)
+    def q_loss(params, part):
+      obs, action, target = part
+      q_sa = pick(self.q_maps(params, obs), action)
+      return jnp.mean(td_loss(self.config, q_sa, target)), q_sa
+
+    (loss, q_sa), grads = mean_value_and_grad(q_loss, learner.q_params, (batch.obs, batch.action, y), splits)
     updates, q_opt = self.q_tx.update(grads, learner.q_opt, learner.q_params)
     q_params = optax.apply_updates(learner.q_params, updates)
 
     mask_params, mask_opt, mask_loss = learner.mask_params, learner.mask_opt, jnp.zeros(())
     if self.config.use_mask:
-      def m_loss(params):
-        logits = pick(self.mask_net.apply(params, batch.obs), batch.action)
-        return jnp.mean(optax.sigmoid_binary_cross_entropy(logits, batch.changed.astype(jnp.float32)))
-      mask_loss, mgrads = jax.value_and_grad(m_loss)(learner.mask_params)
+      def m_loss(params, part):
+        obs, action, changed = part
+        logits = pick(self.mask_net.apply(params, obs), action)
+        return jnp.mean(optax.sigmoid_binary_cross_entropy(logits, changed.astype(jnp.float32))), logits
+      (mask_loss, _), mgrads = mean_value_and_grad(m_loss, learner.mask_params,
+                                                   (batch.obs, batch.action, batch.changed), splits)
       mupdates, mask_opt = self.mask_tx.update(mgrads, learner.mask_opt, learner.mask_params)
       mask_params = optax.apply_updates(learner.mask_params, mupdates)
 

@@ -13,7 +13,7 @@ import time
 import jax
 import numpy as np
 
-from mjxsort import checkpoint, sharding
+from mjxsort import checkpoint, device_memory, sharding
 from mjxsort.training import RunConfig, make_train, state_shardings
 
 
@@ -123,6 +123,8 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
       compile_times[length] = time.time() - t0
       print(f"compiled the {length}-iteration training chunk in {compile_times[length]:.1f} s",
             file=sys.stderr)
+      device_memory.check_fits(executables[length], "the training program",
+                               lambda need, free: _memory_advice(config, need, free), mesh.devices.flat[0])
     return executables[length]
 
   tb = _TensorBoard(run_dir)
@@ -132,7 +134,14 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
   last_saved = start_it
   while it < tc.iterations:
     length = min(tc.chunk_iterations, tc.iterations - it)
-    run = compiled_chunk(length, state)
+    try:
+      run = compiled_chunk(length, state)
+    except device_memory.DoesNotFitError:
+      if not resume and it == start_it:  # nothing trained: leave the directory as if never run
+        for name in os.listdir(run_dir):
+          p = os.path.join(run_dir, name)
+          shutil.rmtree(p) if os.path.isdir(p) else os.remove(p)
+      raise
     t0 = time.time()
     new_state, raw = run(state)
     raw = jax.device_get(raw)
@@ -170,6 +179,18 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
   _draw_learning_curves(run_dir, dirs)
   print(f"done: {run_dir}", file=sys.stderr)
   return 0
+
+
+def _memory_advice(config: RunConfig, need: int, free: int):
+  """(hint, config overrides) for a program that does not fit: the fewest update splits above the
+  current ones that should (the update's activations dominate the working memory and shrink at
+  least as 1/splits), else smaller settings."""
+  splits, batch = config.agent.update_splits, config.replay.batch_size
+  for n in range(splits + 1, batch + 1):
+    if batch % n == 0 and need * splits / n < 0.8 * free:
+      return (f"Try --update-splits {n} (each update's gradient computed on {n} parts of the batch "
+              f"one after another: the same update with less memory).", {"agent": {"update_splits": n}})
+  return "Try a smaller --batch, --heightmap-size or --n-envs, or --compute-dtype bfloat16.", None
 
 
 def _draw_learning_curves(run_dir: str, dirs: list[str]):

@@ -117,6 +117,8 @@ def main(argv=None):
         config = RunConfig.from_dict(json.load(f))
       extra = cli.overrides_from_args(args, TrainConfig)
       config = presets.with_overrides(config, {"train": {k: v for k, v in extra.items() if k == "iterations"}})
+      if args.update_splits is not None:  # memory only: the state and the updates stay the same
+        config = presets.with_overrides(config, {"agent": {"update_splits": args.update_splits}})
     else:
       config = config_from_args(args)
       t = config.train
@@ -134,10 +136,23 @@ def main(argv=None):
   except (ValueError, TypeError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
+  from mjxsort.device_memory import DoesNotFitError
   from mjxsort.run import train_loop
   limit_s = args.time_limit * 60 if args.time_limit else None
-  return train_loop(config, run_dir, resume=bool(args.resume), quiet=args.quiet,
-                    progress_cls=Progress, summarize=summarize, warn=_warn_if_cpu, time_limit_s=limit_s)
+  warn = _warn_if_cpu
+  for attempt in range(2):
+    try:
+      return train_loop(config, run_dir, resume=bool(args.resume), quiet=args.quiet,
+                        progress_cls=Progress, summarize=summarize, warn=warn, time_limit_s=limit_s)
+    except DoesNotFitError as e:
+      # the split count changes memory only, not the run: choose it when the user did not
+      if attempt or e.suggestion is None or args.update_splits is not None:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+      config = presets.with_overrides(config, e.suggestion)
+      print(f"note: {e}\nnote: continuing with --update-splits {config.agent.update_splits}",
+            file=sys.stderr)
+      warn = lambda c: None
 
 
 if __name__ == "__main__":

@@ -66,6 +66,11 @@ class RunConfig:
   explore: ExploreConfig = ExploreConfig()
   train: TrainConfig = TrainConfig()
 
+  def __post_init__(self):
+    if self.replay.batch_size % self.agent.update_splits:
+      raise ValueError(f"AgentConfig.update_splits ({self.agent.update_splits}) must divide "
+                       f"ReplayConfig.batch_size ({self.replay.batch_size})")
+
   def to_dict(self) -> dict:
     return dataclasses.asdict(self)
 

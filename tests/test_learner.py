@@ -4,10 +4,11 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 
 from mjxsort import exploration, networks, replay as rp
-from mjxsort.dqn import Agent, AgentConfig, Learner
+from mjxsort.dqn import Agent, AgentConfig, Learner, mean_value_and_grad
 from mjxsort.exploration import ExploreConfig
 from mjxsort.networks import NetConfig, tiny_net_config
 from mjxsort.replay import Batch, ReplayConfig
@@ -232,3 +233,49 @@ def test_config_errors():
     ReplayConfig(batch_size=0)
   with pytest.raises(ValueError, match="ucb_c"):
     ExploreConfig(ucb_c=-1)
+  with pytest.raises(ValueError, match="update_splits"):
+    AgentConfig(update_splits=0)
+  from mjxsort.training import RunConfig
+  with pytest.raises(ValueError, match=r"update_splits \(4\) must divide ReplayConfig.batch_size \(15\)"):
+    RunConfig(agent=AgentConfig(update_splits=4))
+
+
+def test_update_in_splits_is_the_whole_batch_update():
+  """update_splits computes the gradient on parts of the batch in sequence; the result must be the
+  whole batch's gradient (reference: autodiff of the batch-mean loss written out here) and the same
+  update of both nets."""
+  net = networks.make_q_net(tiny_net_config(), 4)
+  obs = jax.random.uniform(jax.random.PRNGKey(1), (15, 32, 32), maxval=0.04)
+  action = jnp.stack([jnp.arange(15) % 4, jnp.arange(15) * 2, 31 - jnp.arange(15)], axis=1)
+  y = jnp.linspace(-1.0, 3.0, 15)
+  params = net.init(jax.random.PRNGKey(0), obs[:1])
+  ref_loss, ref_grads = jax.value_and_grad(lambda p: jnp.mean(optax.huber_loss(
+      net.apply(p, obs)[jnp.arange(15), action[:, 1], action[:, 2], action[:, 0]], y)))(params)
+
+  def loss_fn(p, part):
+    o, a, t = part
+    q = net.apply(p, o)[jnp.arange(o.shape[0]), a[:, 1], a[:, 2], a[:, 0]]
+    return jnp.mean(optax.huber_loss(q, t)), q
+
+  for splits in (3, 5):
+    (loss, q), grads = mean_value_and_grad(loss_fn, params, (obs, action, y), splits)
+    chex.assert_shape(q, (15,))
+    np.testing.assert_allclose(loss, ref_loss, rtol=1e-5)
+    for g, r in zip(jax.tree.leaves(grads), jax.tree.leaves(ref_grads)):
+      np.testing.assert_allclose(g, r, rtol=1e-4, atol=1e-6)
+  with pytest.raises(ValueError, match="does not divide the batch size 15"):
+    mean_value_and_grad(loss_fn, params, (obs, action, y), 4)
+
+  batch = Batch(index=jnp.arange(15), obs=obs, next_obs=obs[::-1], action=action, reward=y,
+                terminal=jnp.arange(15) % 4 == 0, changed=jnp.arange(15) % 3 == 0, label=jnp.zeros(15))
+  whole, parts = (Agent(AgentConfig(update_splits=n), tiny_net_config(), 4) for n in (1, 5))
+  learner = whole.init(jax.random.PRNGKey(2), 32)
+  (a, info_a), (b, info_b) = jax.jit(whole.update)(learner, batch), jax.jit(parts.update)(learner, batch)
+  np.testing.assert_allclose(info_a["loss"], info_b["loss"], rtol=1e-5)
+  np.testing.assert_allclose(info_a["mask_loss"], info_b["mask_loss"], rtol=1e-5)
+  for u, v in zip(jax.tree.leaves(a.q_params), jax.tree.leaves(b.q_params)):
+    np.testing.assert_allclose(u, v, rtol=1e-4, atol=1e-6)
+  # mask net: its head only. Conv biases ahead of an instance norm have zero gradient in exact
+  # arithmetic, and Adam's first step turns their rounding noise into +-learning_rate.
+  head = lambda p: p["params"]["head"]["kernel"]
+  np.testing.assert_allclose(head(a.mask_params), head(b.mask_params), rtol=1e-4, atol=1e-6)

@@ -184,6 +184,61 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
   assert [r["iteration"] for r in rows] == [10, 20]
 
 
+def test_memory_needed_and_free_and_the_fit_check():
+  from mjxsort import device_memory
+  gib = 2 ** 30
+  # the real figures: a program whose output (4 MB) cannot reuse its input, and this machine's RAM
+  compiled = jax.jit(lambda x: jax.numpy.outer(x, x)).lower(jax.numpy.ones(1000)).compile()
+  assert device_memory.needed_bytes(compiled) >= 4_000_000
+  assert device_memory.available_bytes(jax.devices("cpu")[0]) > 0
+
+  class Card:  # an accelerator as jax reports one
+    platform, id = "gpu", 0
+    def memory_stats(self):
+      return {"bytes_limit": 3_000_000, "bytes_in_use": 1_000_000}
+  advise = lambda need, free: (f"HINT {need} {free}", {"x": 1})
+  with pytest.raises(device_memory.DoesNotFitError, match="needs 0.0 GiB .* gpu device 0 has 0.0 GiB "
+                     r"free. HINT \d+ 2000000") as e:
+    device_memory.check_fits(compiled, "it", advise, device=Card())
+  assert e.value.suggestion == {"x": 1}
+  device_memory.check_fits(compiled, "it", advise)  # fits this machine
+
+
+def test_the_cli_splits_updates_when_the_program_does_not_fit(tmp_path, monkeypatch, capsys):
+  """10 GiB needed, 4 GiB free, batch 15: the fewest splits under 80 % of the free memory is 5.
+  With --update-splits given, the CLI stops and the run directory stays empty; without it, the CLI
+  goes on with 5."""
+  from mjxsort import device_memory
+  gib = 2 ** 30
+  monkeypatch.setattr(device_memory, "available_bytes", lambda d: 4 * gib)
+  monkeypatch.setattr(device_memory, "needed_bytes", lambda c: 10 * gib)
+  out = tmp_path / "given"
+  assert train_cli.main(SMALL_FLAGS + ["--iterations", "10", "--update-splits", "1", "--out-dir", str(out)]) == 2
+  err = capsys.readouterr().err
+  assert ("error: the training program needs 10.0 GiB of working memory, cpu device 0 has 4.0 GiB "
+          "free. Try --update-splits 5") in err
+  assert os.listdir(out) == []  # nothing trained: nothing left that would need --force
+
+  # without the flag: the CLI runs again with the suggestion (train_loop stands in, as compiling
+  # the 5-split program as well would double this test's time)
+  from mjxsort import run as run_mod
+  calls = []
+
+  def train_loop(config, run_dir, **kwargs):
+    calls.append(config.agent.update_splits)
+    if len(calls) == 1:
+      raise device_memory.DoesNotFitError("too big. Try --update-splits 5", {"agent": {"update_splits": 5}})
+    return 0
+  monkeypatch.setattr(run_mod, "train_loop", train_loop)
+  assert train_cli.main(SMALL_FLAGS + ["--iterations", "10", "--out-dir", str(tmp_path / "chosen")]) == 0
+  assert calls == [1, 5]
+  assert "note: continuing with --update-splits 5" in capsys.readouterr().err
+  calls.clear()  # with the flag given it stops at once
+  assert train_cli.main(SMALL_FLAGS + ["--iterations", "10", "--update-splits", "3",
+                                       "--out-dir", str(tmp_path / "given3")]) == 2
+  assert calls == [3]
+
+
 @pytest.mark.slow
 def test_tiny_preset_learns_on_cpu(tmp_path):
   """`--preset tiny` end to end: objects sorted per episode and the change rate rise clearly
