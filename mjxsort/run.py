@@ -89,9 +89,7 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
     print(f"resuming {run_dir} at iteration {int(jax.numpy.max(state.iteration))}", file=sys.stderr)
   else:
     if os.path.isdir(run_dir):
-      for name in os.listdir(run_dir):  # --force: replace the old run's files
-        p = os.path.join(run_dir, name)
-        shutil.rmtree(p) if os.path.isdir(p) else os.remove(p)
+      _empty(run_dir)  # --force: replace the old run's files
     os.makedirs(run_dir, exist_ok=True)
     _write_config(run_dir, config)
     for i, d in enumerate(dirs if n_seeds > 1 else []):
@@ -136,12 +134,14 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
     length = min(tc.chunk_iterations, tc.iterations - it)
     try:
       run = compiled_chunk(length, state)
-    except device_memory.DoesNotFitError:
-      if not resume and it == start_it:  # nothing trained: leave the directory as if never run
-        for name in os.listdir(run_dir):
-          p = os.path.join(run_dir, name)
-          shutil.rmtree(p) if os.path.isdir(p) else os.remove(p)
-      raise
+    except device_memory.DoesNotFitError as e:
+      if it == start_it:  # nothing trained yet: the caller may start again with other settings
+        if not resume:
+          _empty(run_dir)  # as if never run, so that a new start needs no --force
+        raise
+      print(f"\nerror: {e} The checkpoint of iteration {last_saved} is kept: --resume {run_dir} "
+            f"with that flag continues.", file=sys.stderr)
+      return 2
     t0 = time.time()
     new_state, raw = run(state)
     raw = jax.device_get(raw)
@@ -179,6 +179,12 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
   _draw_learning_curves(run_dir, dirs)
   print(f"done: {run_dir}", file=sys.stderr)
   return 0
+
+
+def _empty(run_dir: str):
+  for name in os.listdir(run_dir):
+    p = os.path.join(run_dir, name)
+    shutil.rmtree(p) if os.path.isdir(p) else os.remove(p)
 
 
 def _memory_advice(config: RunConfig, need: int, free: int):

@@ -239,6 +239,22 @@ def test_the_cli_splits_updates_when_the_program_does_not_fit(tmp_path, monkeypa
   assert calls == [3]
 
 
+def test_a_later_chunk_that_does_not_fit_keeps_the_run(tmp_path, monkeypatch, capsys):
+  """The last, shorter chunk is a program of its own; if it does not fit, the run so far stays and
+  the CLI does not start it again from scratch."""
+  from mjxsort import device_memory, run as run_mod
+  sizes = iter([0])  # the 10-iteration chunk fits, the 5-iteration one does not
+  monkeypatch.setattr(device_memory, "needed_bytes", lambda c: next(sizes, 10 * 2 ** 30))
+  monkeypatch.setattr(device_memory, "available_bytes", lambda d: 4 * 2 ** 30)
+  out = str(tmp_path / "run")
+  code = run_mod.train_loop(small_config(iterations=15), out, resume=False, quiet=True,
+                            progress_cls=train_cli.Progress, summarize=train_cli.summarize, warn=lambda c: None)
+  assert code == 2
+  assert "The checkpoint of iteration 10 is kept: --resume" in capsys.readouterr().err
+  with open(os.path.join(out, "checkpoint", "meta.json")) as f:
+    assert json.load(f)["iteration"] == 10
+
+
 @pytest.mark.slow
 def test_tiny_preset_learns_on_cpu(tmp_path):
   """`--preset tiny` end to end: objects sorted per episode and the change rate rise clearly
