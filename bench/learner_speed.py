@@ -2,7 +2,7 @@
 mask fwd on s', mask fwd+bwd on s) per batch size and dtype, and greedy acting for many scenes.
 
   python bench/learner_speed.py [--batches 15,64,256] [--dtypes float32,bfloat16] [--act 1024]
-      [--norm fused,flax] [--size 224] [--seeds 1,3]
+      [--norm fused,flax] [--size 224] [--seeds 1,3] [--profile DIR]
 
 --seeds S vmaps the update over S independent learners (as `train.py --n-seeds S` does), each with
 its own batch: the figure is the time of all S updates together.
@@ -22,6 +22,7 @@ import flax.linen as nn  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
+import profile_summary  # noqa: E402
 from common import emit, timed  # noqa: E402
 from mjxsort import networks  # noqa: E402
 from mjxsort.dqn import Agent, AgentConfig  # noqa: E402
@@ -49,7 +50,11 @@ def main():
   p.add_argument("--act", default="1024", help="scene counts for greedy acting ('' for none)")
   p.add_argument("--norm", default="fused", help="fused (mjxsort's) and/or flax")
   p.add_argument("--seeds", default="1", help="learners vmapped side by side")
+  p.add_argument("--profile", default="", metavar="DIR",
+                 help="also trace 5 updates of the first configuration into DIR (jax.profiler, Perfetto "
+                      "trace) and print where their device time goes (bench/profile_summary.py)")
   args = p.parse_args()
+  profiled = False
   n = args.size
   for dtype, norm in ((d, m) for m in args.norm.split(",") for d in args.dtypes.split(",")):
     networks.Norm = FlaxNorm if norm == "flax" else FUSED_NORM
@@ -77,6 +82,21 @@ def main():
       emit(bench="learner_update", dtype=dtype, norm=norm, seeds=seeds, batch=b, size=n,
            update_ms=per * 1e3, updates_per_s=seeds / per, samples_per_s=seeds * b / per,
            compile_s=compile_s)
+      if args.profile and not profiled:
+        profiled = True
+        with jax.profiler.trace(args.profile, create_perfetto_trace=True):
+          for _ in range(5):
+            learner, info = update(learner, batch)
+          jax.block_until_ready(info)
+        totals, busy, where = profile_summary.kernel_times(profile_summary.load_events(args.profile))
+        for name, us in sorted(totals.items(), key=lambda kv: -kv[1])[:25]:
+          emit(bench="profile_kernel", dtype=dtype, batch=b, name=name[:120], ms_per_update=us / 5e3,
+               share=us / busy if busy else 0.0)
+        for kind, us in sorted(profile_summary.by_kind(totals).items(), key=lambda kv: -kv[1])[:15]:
+          emit(bench="profile_kind", dtype=dtype, batch=b, kind=kind[:120], ms_per_update=us / 5e3,
+               share=us / busy if busy else 0.0)
+        emit(bench="profile_total", dtype=dtype, batch=b, tracks=where, busy_ms_per_update=busy / 5e3,
+             kernels=len(totals))
     learner = agent.init(jax.random.PRNGKey(0), n)
     for scenes in (int(x) for x in args.act.split(",") if x):
       obs = jax.random.uniform(jax.random.PRNGKey(3), (scenes, n, n), maxval=0.05)

@@ -46,11 +46,12 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
   best first: a goal push whose corridor holds no object of the other type (nearest to its goal
   first); a clear diagonal push of an object whose straight push is blocked or infeasible (near a
   wall the diagonal start needs less room behind the object); a sideways push of such an object; a
-  blocked goal push; any other sideways push. After a push without change it samples among the
-  feasible candidates, favouring the better classes, so that it does not repeat a useless push.
+  blocked goal push; any other sideways push. After k pushes in a row without change it takes the
+  (k+1)-th best candidate, so that it never repeats a useless push. Deterministic: `key` is unused.
   Of two sidesteps it prefers the one away from the object blocking the goal push (with none beside
   it, the one towards the centre line), and it does not sidestep an object into the wall (the
   objects it could not sort were stuck in the corners of the wrong region, docs/RESULTS.md)."""
+  del key
   c = env.config
   k = c.n_rotations
   qpos = state.data.qpos.reshape(c.n_objects, 7)
@@ -123,12 +124,14 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
   # Within a class, nearer the goal first.
   within = jnp.clip(distance[:, None] + jnp.where(worse_side, 0.25, 0.0), 0, 0.99)
   score = jnp.where(feasible, klass + within, jnp.inf).ravel()
-  logits = jnp.where(jnp.isfinite(score), -2.0 * score, -jnp.inf)
-  sampled = jax.random.categorical(key, logits)
-  pick = jnp.where(state.no_change_count > 0, sampled, jnp.argmin(score))
-  any_feasible = jnp.any(jnp.isfinite(score))
-  # Nothing feasible: push a random active object towards its goal from wherever the start clips to.
-  fallback = jax.random.categorical(key, jnp.where(state.active, 0.0, -jnp.inf)) * m
-  pick = jnp.where(any_feasible, pick, fallback)
+  # After k pushes without change the scene is the one just pushed: take the (k+1)-th best candidate,
+  # so that every retry is a different push (sampling repeated the best one, docs/RESULTS.md).
+  # Nothing feasible: the active objects' pushes from wherever their starts clip to, in column
+  # order (goal, diagonals, sidesteps), nearest object first.
+  fallback = jnp.where(state.active[:, None], jnp.arange(m)[None, :] + within, jnp.inf).ravel()
+  n_feasible = jnp.sum(jnp.isfinite(score))
+  ranked, n_ranked = jax.lax.cond(n_feasible > 0, lambda: (jnp.argsort(score), n_feasible),
+                                  lambda: (jnp.argsort(fallback), jnp.sum(jnp.isfinite(fallback))))
+  pick = ranked[state.no_change_count % jnp.maximum(n_ranked, 1)]
   i, j = pick // m, pick % m
   return jnp.stack([rotations[i, j], row[i, j], col[i, j]]).astype(jnp.int32)

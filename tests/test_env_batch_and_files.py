@@ -184,3 +184,16 @@ def test_heuristic_sidesteps_away_from_the_object_that_blocks_the_goal_push():
                                    scenes.SceneObject("cuboid", 0.0, -0.06, 0.0))
   assert rotation == 3, rotation
   assert abs(x) < 0.04 and y > -0.04, (x, y)        # the finger starts on the cuboid's +y side
+
+
+def test_heuristic_retries_a_different_push_after_each_push_without_change():
+  """After k pushes without change the scene is the one just pushed, so a repeat is useless: on one
+  scene, the actions at no-change counts 0, 1 and 2 must be three different pushes, and the first
+  the goal push of the object nearest to its goal (the cuboid at x = 0.07, +x: rotation 0)."""
+  env = tiny_env(n_cubes=1, n_cuboids=1)
+  objects = [scenes.SceneObject("cube", -0.05, 0.08, 0.0), scenes.SceneObject("cuboid", 0.07, -0.05, 0.0)]
+  state = jax.jit(env.reset_to)(jax.tree.map(lambda x: x[0], scenes.batch_specs([scenes.Scene("s", objects)], env.config)))
+  act = jax.jit(lambda s, n: policies.heuristic_action(env, s.replace(no_change_count=n), jax.random.PRNGKey(0)))
+  actions = [tuple(int(v) for v in act(state, jnp.int32(n))) for n in range(3)]
+  assert len(set(actions)) == 3, actions
+  assert actions[0][0] == 0, actions

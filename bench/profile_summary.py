@@ -1,0 +1,83 @@
+"""Where a profiled program's device time goes: reads the Perfetto trace that
+`jax.profiler.trace(DIR, create_perfetto_trace=True)` writes and sums the kernels' time per
+name on the accelerator's tracks (CPU-only traces have no device tracks: then the host's XLA
+threads are summed instead).
+
+  python bench/profile_summary.py DIR [--top 25] [--steps N]   (N: profiled steps, for per-step ms)
+
+Prints one JSON line per kernel name (total and per-step ms, share of the busy time), then one
+line with the totals.
+"""
+
+import argparse
+import collections
+import glob
+import gzip
+import json
+import os
+import re
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from common import emit  # noqa: E402
+
+
+def load_events(trace_dir: str) -> list[dict]:
+  paths = sorted(glob.glob(os.path.join(trace_dir, "**", "perfetto_trace.json.gz"), recursive=True))
+  if not paths:
+    raise FileNotFoundError(f"no perfetto_trace.json.gz under {trace_dir}")
+  with gzip.open(paths[-1]) as f:
+    return json.load(f)["traceEvents"]
+
+
+def kernel_times(events: list[dict]) -> tuple[dict[str, float], float, str]:
+  """Total microseconds per event name on the device tracks (or the host's XLA threads), their
+  sum, and which tracks were summed."""
+  processes = {e["pid"]: e["args"]["name"] for e in events if e.get("ph") == "M" and e.get("name") == "process_name"}
+  threads = {(e["pid"], e["tid"]): e["args"]["name"] for e in events
+             if e.get("ph") == "M" and e.get("name") == "thread_name"}
+  device = {pid for pid, name in processes.items() if name.startswith("/device:")}
+  if device:
+    # a GPU trace shows the same time on several lines (modules, ops, streams): sum one of them,
+    # the HLO ops where there are any, else the streams' kernels
+    names = {key: name for key, name in threads.items() if key[0] in device}
+    pick = ({k for k, n in names.items() if n == "XLA Ops"} or {k for k, n in names.items() if "Stream" in n}
+            or set(names))
+    keep = lambda e: (e["pid"], e.get("tid")) in pick
+    where = "device: " + ", ".join(sorted({names[k] for k in pick}))[:200]
+  else:
+    keep, where = (lambda e: "XLA" in threads.get((e["pid"], e.get("tid")), "")
+                   and "Client" not in threads.get((e["pid"], e.get("tid")), "")), "host XLA threads"
+  totals = collections.Counter()
+  for e in events:
+    if e.get("ph") == "X" and keep(e):
+      totals[e.get("args", {}).get("hlo_op") or e["name"]] += float(e.get("dur", 0.0))
+  return dict(totals), float(sum(totals.values())), where
+
+
+def by_kind(totals: dict[str, float]) -> dict[str, float]:
+  """The same times summed over names that differ only in their number (fusion.12, fusion.40)."""
+  kinds = collections.Counter()
+  for name, us in totals.items():
+    kinds[re.sub(r"[._]\d+$", "", name)] += us
+  return dict(kinds)
+
+
+def main():
+  p = argparse.ArgumentParser()
+  p.add_argument("trace_dir")
+  p.add_argument("--top", type=int, default=25)
+  p.add_argument("--steps", type=int, default=1)
+  args = p.parse_args()
+  totals, busy, where = kernel_times(load_events(args.trace_dir))
+  for name, us in sorted(totals.items(), key=lambda kv: -kv[1])[:args.top]:
+    emit(bench="profile_kernel", name=name[:120], ms_per_step=us / 1e3 / args.steps,
+         share=us / busy if busy else 0.0)
+  for kind, us in sorted(by_kind(totals).items(), key=lambda kv: -kv[1])[:args.top]:
+    emit(bench="profile_kind", kind=kind[:120], ms_per_step=us / 1e3 / args.steps, share=us / busy if busy else 0.0)
+  emit(bench="profile_total", tracks=where, busy_ms_per_step=busy / 1e3 / args.steps, kernels=len(totals))
+
+
+if __name__ == "__main__":
+  main()
