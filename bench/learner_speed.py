@@ -88,15 +88,7 @@ def main():
           for _ in range(5):
             learner, info = update(learner, batch)
           jax.block_until_ready(info)
-        totals, busy, where = profile_summary.kernel_times(profile_summary.load_events(args.profile))
-        for name, us in sorted(totals.items(), key=lambda kv: -kv[1])[:25]:
-          emit(bench="profile_kernel", dtype=dtype, batch=b, name=name[:120], ms_per_update=us / 5e3,
-               share=us / busy if busy else 0.0)
-        for kind, us in sorted(profile_summary.by_kind(totals).items(), key=lambda kv: -kv[1])[:15]:
-          emit(bench="profile_kind", dtype=dtype, batch=b, kind=kind[:120], ms_per_update=us / 5e3,
-               share=us / busy if busy else 0.0)
-        emit(bench="profile_total", dtype=dtype, batch=b, tracks=where, busy_ms_per_update=busy / 5e3,
-             kernels=len(totals))
+        profile_summary.emit_summary(args.profile, steps=5, dtype=dtype, batch=b)  # a step = an update
     learner = agent.init(jax.random.PRNGKey(0), n)
     for scenes in (int(x) for x in args.act.split(",") if x):
       obs = jax.random.uniform(jax.random.PRNGKey(3), (scenes, n, n), maxval=0.05)

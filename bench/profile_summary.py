@@ -64,19 +64,24 @@ def by_kind(totals: dict[str, float]) -> dict[str, float]:
   return dict(kinds)
 
 
+def emit_summary(trace_dir: str, steps: int, top: int = 25, **fields) -> None:
+  """One JSON line per kernel and per kernel kind (the `top` largest) and one with the totals."""
+  totals, busy, where = kernel_times(load_events(trace_dir))
+  share = lambda us: us / busy if busy else 0.0
+  for name, us in sorted(totals.items(), key=lambda kv: -kv[1])[:top]:
+    emit(bench="profile_kernel", **fields, name=name[:120], ms_per_step=us / 1e3 / steps, share=share(us))
+  for kind, us in sorted(by_kind(totals).items(), key=lambda kv: -kv[1])[:top]:
+    emit(bench="profile_kind", **fields, kind=kind[:120], ms_per_step=us / 1e3 / steps, share=share(us))
+  emit(bench="profile_total", **fields, tracks=where, busy_ms_per_step=busy / 1e3 / steps, kernels=len(totals))
+
+
 def main():
   p = argparse.ArgumentParser()
   p.add_argument("trace_dir")
   p.add_argument("--top", type=int, default=25)
   p.add_argument("--steps", type=int, default=1)
   args = p.parse_args()
-  totals, busy, where = kernel_times(load_events(args.trace_dir))
-  for name, us in sorted(totals.items(), key=lambda kv: -kv[1])[:args.top]:
-    emit(bench="profile_kernel", name=name[:120], ms_per_step=us / 1e3 / args.steps,
-         share=us / busy if busy else 0.0)
-  for kind, us in sorted(by_kind(totals).items(), key=lambda kv: -kv[1])[:args.top]:
-    emit(bench="profile_kind", kind=kind[:120], ms_per_step=us / 1e3 / args.steps, share=us / busy if busy else 0.0)
-  emit(bench="profile_total", tracks=where, busy_ms_per_step=busy / 1e3 / args.steps, kernels=len(totals))
+  emit_summary(args.trace_dir, args.steps, args.top)
 
 
 if __name__ == "__main__":
