@@ -39,7 +39,8 @@ def fast() -> RunConfig:
 
 def tiny() -> RunConfig:
   """Learns on a 2-core CPU in a few minutes: 32 x 32 map, 4 rotations, one cube and one cuboid,
-  tiny nets, short schedules, 8 scenes in parallel."""
+  tiny nets, short schedules, 8 scenes in parallel. 1,000 iterations: at 600 most seeds had only
+  begun to learn (docs/RESULTS.md)."""
   return RunConfig(
       # at 12.5 mm pixels a pushed cube changes only a few pixels: a lower change threshold
       env=tiny_env_config(n_cubes=1, n_cuboids=1, change_pixels_224=100),
@@ -47,7 +48,7 @@ def tiny() -> RunConfig:
       agent=AgentConfig(target_update_interval=25),
       replay=ReplayConfig(capacity=1000),
       explore=ExploreConfig(epsilon_decay_iterations=250, learning_starts=40),
-      train=TrainConfig(iterations=600, n_envs=8, chunk_iterations=50, checkpoint_interval=200,
+      train=TrainConfig(iterations=1000, n_envs=8, chunk_iterations=50, checkpoint_interval=200,
                         reset_pool_size=16))
 
 

@@ -155,32 +155,33 @@ def test_out_of_range_action_raises(env11):
 
 
 
-def test_push_height_is_taken_where_the_finger_comes_down(env11):
-  """At a border pixel the finger comes down at the start clipped to the walls (1 cm inside at
-  32 x 32: one pixel further in), and the push-height window must be taken there. A cuboid 2 cm
+def test_push_height_is_taken_where_the_finger_comes_down():
+  """At a border pixel the finger comes down at the start clipped to the walls (with a 1 cm margin
+  at 32 x 32: one pixel further in), and the push-height window must be taken there. A cuboid 2 cm
   high whose end reaches that window but not the border pixel's window sets the height."""
-  reset_to, _ = jitted(env11)
-  c = env11.config
+  env = tiny_env(n_cubes=1, n_cuboids=1, wall_margin=0.01)  # the margin test's 1 cm env, cached
+  reset_to, _ = jitted(env)
+  c = env.config
   limit = c.half_size - c.finger_width / 2 - c.wall_margin
   k = c.window_half_pixels
-  state = reset_to(spec(env11, {1: (-0.13, 0.0, 0.0)}))  # slot 1: the cuboid, x in [-0.17, -0.09]
+  state = reset_to(spec(env, {1: (-0.13, 0.0, 0.0)}))  # slot 1: the cuboid, x in [-0.17, -0.09]
   row, _ = hm.world_to_pixel(c, 0.0, 0.0)
   start_row, start_col = hm.world_to_pixel(c, -limit, 0.0)
   assert start_col == 1 and k == 1  # the geometry this test is about
   heights = np.asarray(state.obs)
   # only the window at the clipped start sees the cuboid
   assert heights[row - k:row + k + 1, :k + 1].max() < 0.005 and heights[row, start_col + k] > 0.015
-  start, _, bottom = env11.push_geometry(state.obs, np.array([0, row, 0], np.int32))
+  start, _, bottom = env.push_geometry(state.obs, np.array([0, row, 0], np.int32))
   np.testing.assert_allclose(np.asarray(start), [-limit, hm.pixel_to_world(c, row, 0)[1]], atol=1e-6)
   np.testing.assert_allclose(float(bottom), 0.02 + c.push_clearance, atol=1e-3)
 
 
-# {} is the default 1 cm margin: the cached env11, compiled once for the whole module
-@pytest.mark.parametrize("margin, pushed_out", [({"wall_margin": 0.002}, True), ({}, False)])
+# {} is the default 2 mm margin: the cached env11, compiled once for the whole module
+@pytest.mark.parametrize("margin, pushed_out", [({}, True), ({"wall_margin": 0.01}, False)])
 def test_an_object_next_to_the_wall_of_the_wrong_region_can_be_pushed_out(margin, pushed_out):
   """A cube dropped at the edge of the centre region (x = 0.155, 2.5 cm from the wall of the
-  cuboids' region). With a 2 mm wall margin the finger fits behind it, comes down on the table and
-  pushes it more than 3.5 cm back towards the middle; with the default 1 cm the clipped start lies
+  cuboids' region). With the default 2 mm wall margin the finger fits behind it, comes down on the
+  table and pushes it more than 3.5 cm back towards the middle; with 1 cm the clipped start lies
   over the cube and the finger rides over it (the scene cannot be completed)."""
   env = tiny_env(n_cubes=1, n_cuboids=1, **margin)
   reset_to, step = jitted(env)

@@ -258,9 +258,10 @@ def test_a_later_chunk_that_does_not_fit_keeps_the_run(tmp_path, monkeypatch, ca
 @pytest.mark.slow
 def test_tiny_preset_learns_on_cpu(tmp_path):
   """`--preset tiny` end to end: objects sorted per episode and the change rate rise clearly
-  between the first and the last three chunks. Measured on the 2-core CPU, seeds 0 and 1 and both
-  norm implementations (a float reassociation changes the run's path): sorted +0.11 to +0.22
-  (0.01-0.03 -> 0.14-0.24), change 0.13-0.15 -> 0.46-0.58, completion 0-0.01 -> 0.07-0.14."""
+  between the first and the last three chunks. Measured on the 2-core CPU, 4 seeds side by side
+  (`--n-seeds 4`, docs/RESULTS.md): sorted +0.18 to +1.20 (0.02-0.05 -> 0.21-1.24), change
+  0.14-0.20 -> 0.37-0.78, completion 0-0.04 -> 0.06-0.62. (At 600 iterations the same seeds gave
+  +0.07 to +0.52, three of four under these bounds: the preset was lengthened to 1,000.)"""
   out = tmp_path / "tiny"
   r = _cli(["--preset", "tiny", "--out-dir", str(out), "--quiet"])
   assert r.returncode == 0, r.stderr

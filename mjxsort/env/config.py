@@ -49,10 +49,10 @@ class EnvConfig:
   """The finger's bottom goes this far above the highest point under the finger window."""
   approach_height: float = 0.15
   """Height above the table from which the finger comes down and to which it lifts."""
-  wall_margin: float = 0.01
-  """Push ends are clipped so that the finger's face stays this far inside the walls. (2 mm lets
-  the finger behind objects dropped near the wall of the wrong region: the heuristic completes
-  97.5 % of the protocol at 64 x 64 instead of 87.5 %; not the default yet, docs/RESULTS.md.)"""
+  wall_margin: float = 0.002
+  """Push ends are clipped so that the finger's face stays this far inside the walls. The thesis
+  names none; 2 mm lets the finger behind objects dropped near the wall of the wrong region (the
+  heuristic completes 97.5 % of the protocol at 64 x 64 against 87.5 % with 1 cm, docs/RESULTS.md)."""
 
   # --- physics ---------------------------------------------------------------------------------
   timestep: float = 0.008
