@@ -39,8 +39,8 @@ def fast() -> RunConfig:
 
 def tiny() -> RunConfig:
   """Learns on a 2-core CPU in a few minutes: 32 x 32 map, 4 rotations, one cube and one cuboid,
-  tiny nets, short schedules, 8 scenes in parallel. 1,000 iterations: at 600 most seeds had only
-  begun to learn (docs/RESULTS.md)."""
+  tiny nets, short schedules, 8 scenes in parallel. 1,000 iterations: at 600 several seeds had
+  only begun to learn (docs/RESULTS.md)."""
   return RunConfig(
       # at 12.5 mm pixels a pushed cube changes only a few pixels: a lower change threshold
       env=tiny_env_config(n_cubes=1, n_cuboids=1, change_pixels_224=100),

@@ -260,8 +260,9 @@ def test_tiny_preset_learns_on_cpu(tmp_path):
   """`--preset tiny` end to end: objects sorted per episode and the change rate rise clearly
   between the first and the last three chunks. Measured on the 2-core CPU, 4 seeds side by side
   (`--n-seeds 4`, docs/RESULTS.md): sorted +0.18 to +1.20 (0.02-0.05 -> 0.21-1.24), change
-  0.14-0.20 -> 0.37-0.78, completion 0-0.04 -> 0.06-0.62. (At 600 iterations the same seeds gave
-  +0.07 to +0.52, three of four under these bounds: the preset was lengthened to 1,000.)"""
+  0.14-0.20 -> 0.37-0.78, completion 0-0.04 -> 0.06-0.62. (At 600 iterations the same seeds
+  gained +0.065 to +0.52, one of four under the +0.08 here, and with the 1 cm margin three of four:
+  the test passed on seed 0's float path, so the preset was lengthened to 1,000.)"""
   out = tmp_path / "tiny"
   r = _cli(["--preset", "tiny", "--out-dir", str(out), "--quiet"])
   assert r.returncode == 0, r.stderr
