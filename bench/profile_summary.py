@@ -47,8 +47,8 @@ def kernel_times(events: list[dict]) -> tuple[dict[str, float], float, str]:
     keep = lambda e: (e["pid"], e.get("tid")) in pick
     where = "device: " + ", ".join(sorted({names[k] for k in pick}))[:200]
   else:
-    keep, where = (lambda e: "XLA" in threads.get((e["pid"], e.get("tid")), "")
-                   and "Client" not in threads.get((e["pid"], e.get("tid")), "")), "host XLA threads"
+    xla = {key for key, name in threads.items() if "XLA" in name and "Client" not in name}
+    keep, where = (lambda e: (e["pid"], e.get("tid")) in xla), "host XLA threads"
   totals = collections.Counter()
   for e in events:
     if e.get("ph") == "X" and keep(e):

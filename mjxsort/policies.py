@@ -129,9 +129,8 @@ def heuristic_action(env: BinSortEnv, state: State, key: jax.Array) -> jax.Array
   # Nothing feasible: the active objects' pushes from wherever their starts clip to, in column
   # order (goal, diagonals, sidesteps), nearest object first.
   fallback = jnp.where(state.active[:, None], jnp.arange(m)[None, :] + within, jnp.inf).ravel()
-  n_feasible = jnp.sum(jnp.isfinite(score))
-  ranked, n_ranked = jax.lax.cond(n_feasible > 0, lambda: (jnp.argsort(score), n_feasible),
-                                  lambda: (jnp.argsort(fallback), jnp.sum(jnp.isfinite(fallback))))
-  pick = ranked[state.no_change_count % jnp.maximum(n_ranked, 1)]
+  score = jnp.where(jnp.any(jnp.isfinite(score)), score, fallback)
+  n_ranked = jnp.maximum(jnp.sum(jnp.isfinite(score)), 1)
+  pick = jnp.argsort(score)[state.no_change_count % n_ranked]
   i, j = pick // m, pick % m
   return jnp.stack([rotations[i, j], row[i, j], col[i, j]]).astype(jnp.int32)
