@@ -3,7 +3,9 @@
 name on the accelerator's tracks (CPU-only traces have no device tracks: then the host's XLA
 threads are summed instead).
 
-  python bench/profile_summary.py DIR [--top 25] [--steps N]   (N: profiled steps, for per-step ms)
+  python bench/profile_summary.py DIR [--top 25] [--steps N] [--hlo FILE --scopes a,b]
+  (N: profiled steps, for per-step ms; FILE: the program's compiled HLO text, to sum per
+  jax.named_scope)
 
 Prints one JSON line per kernel name (total and per-step ms, share of the busy time), then one
 line with the totals.
@@ -64,14 +66,41 @@ def by_kind(totals: dict[str, float]) -> dict[str, float]:
   return dict(kinds)
 
 
-def emit_summary(trace_dir: str, steps: int, top: int = 25, **fields) -> None:
-  """One JSON line per kernel and per kernel kind (the `top` largest) and one with the totals."""
+def op_scopes(hlo_text: str, scopes: tuple[str, ...]) -> dict[str, str]:
+  """HLO instruction name -> the `scopes` (jax.named_scope names) in its op_name, joined by '/'
+  ("other" where none): read off a compiled program's text (`compiled.as_text()`), whose
+  instruction names are the `hlo_op`s of the trace."""
+  def unwrap(part):  # transformations wrap scope names: vmap(physics), transpose(jvp(update))
+    while (m := re.fullmatch(r"\w+\((.*)\)", part)):
+      part = m.group(1)
+    return part
+
+  out = {}
+  for m in re.finditer(r"%([\w.\-]+) = [^\n]*?op_name=\"([^\"]*)\"", hlo_text):
+    parts = [p for p in map(unwrap, m.group(2).split("/")) if p in scopes]
+    out[m.group(1)] = "/".join(dict.fromkeys(parts)) or "other"
+  return out
+
+
+def scope_times(totals: dict[str, float], names_to_scope: dict[str, str]) -> dict[str, float]:
+  times = collections.Counter()
+  for name, us in totals.items():
+    times[names_to_scope.get(name, "other")] += us
+  return dict(times)
+
+
+def emit_summary(trace_dir: str, steps: int, top: int = 25, hlo_text: str = "", scopes=(), **fields) -> None:
+  """One JSON line per kernel and per kernel kind (the `top` largest), one per named scope where
+  the program's HLO text is given, and one with the totals."""
   totals, busy, where = kernel_times(load_events(trace_dir))
   share = lambda us: us / busy if busy else 0.0
   for name, us in sorted(totals.items(), key=lambda kv: -kv[1])[:top]:
     emit(bench="profile_kernel", **fields, name=name[:120], ms_per_step=us / 1e3 / steps, share=share(us))
   for kind, us in sorted(by_kind(totals).items(), key=lambda kv: -kv[1])[:top]:
     emit(bench="profile_kind", **fields, kind=kind[:120], ms_per_step=us / 1e3 / steps, share=share(us))
+  if hlo_text:
+    for scope, us in sorted(scope_times(totals, op_scopes(hlo_text, tuple(scopes))).items(), key=lambda kv: -kv[1]):
+      emit(bench="profile_scope", **fields, scope=scope, ms_per_step=us / 1e3 / steps, share=share(us))
   emit(bench="profile_total", **fields, tracks=where, busy_ms_per_step=busy / 1e3 / steps, kernels=len(totals))
 
 
@@ -80,8 +109,11 @@ def main():
   p.add_argument("trace_dir")
   p.add_argument("--top", type=int, default=25)
   p.add_argument("--steps", type=int, default=1)
+  p.add_argument("--hlo", default="", help="the program's compiled HLO text: also sum per named scope")
+  p.add_argument("--scopes", default="", help="comma-separated jax.named_scope names for --hlo")
   args = p.parse_args()
-  emit_summary(args.trace_dir, args.steps, args.top)
+  hlo = open(args.hlo).read() if args.hlo else ""
+  emit_summary(args.trace_dir, args.steps, args.top, hlo_text=hlo, scopes=tuple(filter(None, args.scopes.split(","))))
 
 
 if __name__ == "__main__":

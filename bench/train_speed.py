@@ -2,6 +2,7 @@
 and with --breakdown the time of each part of an iteration measured on its own.
 
   python bench/train_speed.py [--n-envs 1,16,64] [--updates 1] [--chunk 50] [--dtype float32] [--breakdown]
+                              [--preset thesis|fast|tiny] [--profile DIR]
 """
 
 import argparse
@@ -16,11 +17,17 @@ import jax  # noqa: E402
 
 import jax.numpy as jnp  # noqa: E402
 
+import profile_summary  # noqa: E402
 from common import emit, timed  # noqa: E402
 from mjxsort import exploration, presets, replay as rp  # noqa: E402
 from mjxsort.env import heightmap as hm  # noqa: E402
 from mjxsort.env.wrappers import make_reset_pool  # noqa: E402
 from mjxsort.training import make_train  # noqa: E402
+
+
+# the jax.named_scope names in mjxsort/training.py and mjxsort/env/sorting_env.py
+SCOPES = ("act", "env_step", "physics", "heightmap", "replay_add", "replay_sample", "update",
+          "replay_priorities", "reset_pool")
 
 
 def main():
@@ -31,6 +38,9 @@ def main():
   p.add_argument("--dtype", default="float32")
   p.add_argument("--preset", default="thesis")
   p.add_argument("--breakdown", action="store_true", help="also time acting, physics, heightmap, replay and update apart")
+  p.add_argument("--profile", default="", metavar="DIR",
+                 help="also trace one chunk per configuration into DIR/envsN and print the device time "
+                      "per named scope of the training step (act, env_step/physics, update, ...) and per kernel")
   args = p.parse_args()
   for n_envs in (int(x) for x in args.n_envs.split(",")):
     base = presets.get(args.preset)
@@ -42,20 +52,27 @@ def main():
                    reset_pool_size=max(64, n_envs))))
     env, agent, init, run_chunk = make_train(config)
     state = jax.jit(init)(jax.random.PRNGKey(0))
-    # fill the replay past one batch first so that every timed iteration updates
-    chunk = jax.jit(run_chunk, static_argnums=1, donate_argnums=0)
     t0 = time.perf_counter()
-    state, m = chunk(state, args.chunk)
+    chunk = jax.jit(run_chunk, static_argnums=1, donate_argnums=0).lower(state, args.chunk).compile()
+    compile_s = time.perf_counter() - t0
+    # the first chunk fills the replay past one batch, so that every timed iteration updates
+    state, m = chunk(state)
     jax.block_until_ready(m)
-    first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    state, m = chunk(state, args.chunk)
+    state, m = chunk(state)
     jax.block_until_ready(m)
     per_chunk = time.perf_counter() - t0
     per_it = per_chunk / args.chunk
     emit(bench="train_speed", n_envs=n_envs, updates_per_iteration=args.updates, dtype=args.dtype,
          iteration_ms=per_it * 1e3, pushes_per_s=n_envs / per_it, updates_per_s=args.updates / per_it,
-         compile_s=first - per_chunk, updates_in_chunk=float(m["updates"]))
+         compile_s=compile_s, updates_in_chunk=float(m["updates"]))
+    if args.profile:
+      trace_dir = os.path.join(args.profile, f"envs{n_envs}")
+      with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+        state, m = chunk(state)
+        jax.block_until_ready(m)
+      profile_summary.emit_summary(trace_dir, steps=args.chunk, top=15, hlo_text=chunk.as_text(),
+                                   scopes=SCOPES, n_envs=n_envs)  # a step = an iteration
     if args.breakdown:
       emit(bench="train_breakdown", n_envs=n_envs, dtype=args.dtype, iteration_ms=per_it * 1e3,
            **breakdown(config, env, agent, state))

@@ -21,20 +21,19 @@ def fast() -> RunConfig:
   """Meant for one GPU in minutes: one seed per run (more seeds: one run each, or --n-seeds N
   side by side), 16 scenes per iteration and 4 updates of batch 32 (the thesis: 1 scene, 1 update
   of 15), on a 64 x 64 heightmap (6.25 mm pixels; the thesis: 224 x 224, 1.8 mm) with the
-  thesis-size nets in bf16. 1,200 iterations = 19,200 pushes and 4,600 updates. Schedules in
-  iterations keep the thesis' shares: epsilon decays over the first half, learning starts after
-  800 pushes, a target update every 240 updates, the gamma schedule over the first quarter.
-  Measured on an H100: 230 ms per iteration and 170 s of compilation, so a run takes ~7.5
-  minutes (docs/PERFORMANCE.md). Three seeds side by side (--n-seeds 3) take 744 ms per
-  iteration, the same per seed, and ~5 minutes of compilation."""
+  thesis-size nets in bf16. 1,500 iterations = 24,000 pushes and 5,800 updates. Schedules in
+  iterations: epsilon decays over the first 600, learning starts after 800 pushes, a target update
+  every 240 updates, the gamma schedule over the first 300 iterations. Measured on an H100 with
+  the 24-step physics: 167 ms per iteration and 194 s of compilation; a 1,550-iteration run took
+  8.9 minutes from start to exit (docs/PERFORMANCE.md, ninth session)."""
   return RunConfig(
       env=EnvConfig(heightmap_size=64),
       net=NetConfig(compute_dtype="bfloat16"),
       agent=AgentConfig(target_update_interval=60, gamma_schedule_iterations=300),
       replay=ReplayConfig(capacity=10000, batch_size=32),
       explore=ExploreConfig(epsilon_decay_iterations=600, learning_starts=50),
-      train=TrainConfig(iterations=1200, n_envs=16, updates_per_iteration=4, chunk_iterations=100,
-                        checkpoint_interval=1200))
+      train=TrainConfig(iterations=1500, n_envs=16, updates_per_iteration=4, chunk_iterations=100,
+                        checkpoint_interval=1500))
 
 
 def tiny() -> RunConfig:

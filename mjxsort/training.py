@@ -159,9 +159,12 @@ def make_train(config: RunConfig, mesh=None):
   def learn(learner: Learner, replay: Replay, key):
     def one(i, carry):
       learner, replay, sums = carry
-      batch = sharding.constrain_leading(mesh, rp.sample(rc, replay, jax.random.fold_in(key, i)))
-      learner, info = agent.update(learner, batch)
-      replay = rp.update_priorities(replay, batch.index, info["td_error"])
+      with jax.named_scope("replay_sample"):
+        batch = sharding.constrain_leading(mesh, rp.sample(rc, replay, jax.random.fold_in(key, i)))
+      with jax.named_scope("update"):
+        learner, info = agent.update(learner, batch)
+      with jax.named_scope("replay_priorities"):
+        replay = rp.update_priorities(replay, batch.index, info["td_error"])
       sums = (sums[0] + info["loss"], sums[1] + info["mask_loss"], sums[2] + jnp.mean(info["target_mean"]))
       return learner, replay, sums
     zero = jnp.zeros((), jnp.float32)
@@ -171,17 +174,21 @@ def make_train(config: RunConfig, mesh=None):
     ts, pool = carry
     ts = ts.replace(env_state=sharding.constrain_leading(mesh, ts.env_state))
     key, k_act, k_pool, k_learn = jax.random.split(ts.key, 4)
-    action, counts, explore, q_chosen, eps = act(ts, k_act)
-    pool_index = live_pool_indices(pool, k_pool, n_envs)
-    transition, cont = jax.vmap(lambda s, a, i: auto_reset_step(env, s, a, pool, i))(
-        ts.env_state, action, pool_index)
+    # named scopes: a profile's kernels are attributed to these parts (bench/train_speed.py --profile)
+    with jax.named_scope("act"):
+      action, counts, explore, q_chosen, eps = act(ts, k_act)
+    with jax.named_scope("env_step"):
+      pool_index = live_pool_indices(pool, k_pool, n_envs)
+      transition, cont = jax.vmap(lambda s, a, i: auto_reset_step(env, s, a, pool, i))(
+          ts.env_state, action, pool_index)
     changed = transition.metrics["changed"]
     if config.agent.target == "none":
       label = agent.stored_label(ts.learner, transition.reward, transition.obs, changed, transition.terminal)
     else:
       label = jnp.zeros(n_envs, jnp.float32)
-    replay = rp.add(ts.replay, ts.env_state.obs, transition.obs, action, transition.reward,
-                    transition.terminal, changed, label)
+    with jax.named_scope("replay_add"):
+      replay = rp.add(ts.replay, ts.env_state.obs, transition.obs, action, transition.reward,
+                      transition.terminal, changed, label)
     can_learn = (ts.iteration >= ex.learning_starts) & (rp.size(replay) >= rc.batch_size)
     zero = jnp.zeros((), jnp.float32)
     learner, replay, (loss, mask_loss, target_sum) = jax.lax.cond(
@@ -210,7 +217,8 @@ def make_train(config: RunConfig, mesh=None):
 
   def run_chunk(ts: TrainState, length: int):
     key, k_pool = jax.random.split(ts.key)
-    pool = make_reset_pool(env, k_pool, tc.reset_pool_size)
+    with jax.named_scope("reset_pool"):
+      pool = make_reset_pool(env, k_pool, tc.reset_pool_size)
     (ts, _), (metrics, eps, gamma) = jax.lax.scan(iteration, (ts.replace(key=key), pool), None, length=length)
     summary = {k: jnp.sum(v) for k, v in metrics.items()}
     summary["epsilon"] = eps[-1]

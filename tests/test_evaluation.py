@@ -244,3 +244,21 @@ def test_policies_of_one_configuration_run_one_compiled_program(tiny_checkpoint)
   assert ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=False), run) is program
   assert program._cache_size() == 1  # compiled once for both policies
   assert not np.array_equal(a["action"], b["action"])  # and each ran with its own weights
+
+
+def test_shipped_checkpoint_loads_and_gives_q_maps():
+  """checkpoints/best, the best trained policy so far (docs/RESULTS.md), loads into this code's
+  architecture and gives finite Q-maps and a mask that leaves some pushes open: what
+  `python evaluate.py --policy checkpoints/best` needs on a fresh clone."""
+  from mjxsort.dqn import Agent
+  run, q, mask = ev.load_run(os.path.join(ROOT, "checkpoints", "best"))
+  agent = Agent(run.agent, run.net, run.env.n_rotations, run.explore.mask_threshold)
+  n, k = run.env.heightmap_size, run.env.n_rotations
+  obs = np.zeros((1, n, n), np.float32)
+  obs[0, n // 2 - 3:n // 2 + 3, n // 2 - 3:n // 2 + 3] = 0.04  # one cube-sized block
+  q_maps = np.asarray(agent.q_maps(q, obs))
+  logits = np.asarray(agent.mask_net.apply(mask, obs))
+  assert q_maps.shape == logits.shape == (1, n, n, k)
+  assert np.isfinite(q_maps).all() and np.isfinite(logits).all()
+  open_share = np.mean(1 / (1 + np.exp(-logits)) >= run.explore.mask_threshold)
+  assert 0.0 < open_share < 0.5, open_share

@@ -55,19 +55,24 @@ class EnvConfig:
   heuristic completes 97.5 % of the protocol at 64 x 64 against 87.5 % with 1 cm, docs/RESULTS.md)."""
 
   # --- physics ---------------------------------------------------------------------------------
-  timestep: float = 0.008
+  # 24 physics steps per push (the first version had 72: 8 ms steps, 6 down, 40 along, 6 up, 20
+  # settle). The short schedule runs a push in a third of the time with the heuristic's protocol
+  # results unchanged or better and MJX as close to the C engine as the push's own sensitivity
+  # allows (docs/PERFORMANCE.md, ninth session).
+  timestep: float = 0.01
   """Physics timestep in seconds."""
   solver_iterations: int = 4
   """Constraint solver iterations per physics step."""
   ls_iterations: int = 4
   """Line-search iterations of the constraint solver."""
-  descend_steps: int = 6
-  """Physics steps for the finger to come down to the push height."""
-  push_steps: int = 40
-  """Physics steps for the 5 cm straight move (0.32 s at 8 ms: 0.16 m/s)."""
-  lift_steps: int = 6
-  """Physics steps for lifting the finger."""
-  settle_steps: int = 20
+  descend_steps: int = 0
+  """Physics steps for the finger to come down to the push height. 0: it is placed there at once;
+  coming down would touch nothing, since the push height clears everything under the finger."""
+  push_steps: int = 16
+  """Physics steps for the 5 cm straight move (0.16 s at 10 ms: 0.31 m/s)."""
+  lift_steps: int = 0
+  """Physics steps for lifting the finger (0: it is parked away at once after the move)."""
+  settle_steps: int = 8
   """Physics steps after the finger left, so that the scene comes to rest."""
   reset_settle_steps: int = 60
   """Physics steps for dropped objects to come to rest at reset."""

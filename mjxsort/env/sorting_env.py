@@ -213,11 +213,13 @@ class BinSortEnv:
     action = jnp.asarray(action, jnp.int32)
     action = jnp.clip(action, 0, jnp.array([c.n_rotations - 1, c.heightmap_size - 1, c.heightmap_size - 1]))
     start, end, bottom = self.push_geometry(state.obs, action)
-    data = self._simulate_push(state.data, start, end, bottom)
+    with jax.named_scope("physics"):
+      data = self._simulate_push(state.data, start, end, bottom)
     newly = state.active & self.in_own_goal(self.object_positions(data))
     active = state.active & ~newly
     data = self._park_inactive(data, active)
-    data, obs, geom_map = self._observe(data)
+    with jax.named_scope("heightmap"):
+      data, obs, geom_map = self._observe(data)
     n_changed = hm.changed_pixels(c, state.obs, obs)
     changed = n_changed > c.change_pixel_threshold
     n_newly = jnp.sum(newly).astype(jnp.int32)
