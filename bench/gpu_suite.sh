@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c   -> one JSONL file per bench (+ the heuristic's results)
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p   -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
-#   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224
+#   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
+#   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step (per
+#      part: act, env_step/physics, env_step/heightmap, replay, update), the environment at 4096
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c}
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p}
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -19,6 +21,14 @@ heuristic() {
   cp /tmp/heuristic-eval/results.json "$out/heuristic_results.json" 2>/dev/null
   cp /tmp/heuristic-eval/results.md "$out/heuristic_results.md" 2>/dev/null
 }
+if [ "$part" = p ]; then
+  run 170 learner_64_profile python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act 16 \
+    --profile /tmp/profile-learner-64
+  run 330 train_fast_profile python3 bench/train_speed.py --preset fast --n-envs 16 --updates 4 --dtype bfloat16 \
+    --chunk 20 --profile /tmp/profile-train-fast
+  run 80 env_4096 python3 bench/env_speed.py --batches 4096
+  exit 0
+fi
 if [ "$part" = c ]; then
   run 240 learner_64 python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --seeds 1,3 --act 96
   run 90 env_64 python3 bench/env_speed.py --size 64 --batches 1,96
