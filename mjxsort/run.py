@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import math
@@ -80,6 +81,11 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
   template = jax.eval_shape(init, key)
   shardings = state_shardings(mesh, template)
   dirs = checkpoint.seed_dirs(run_dir, tc.seed, n_seeds)
+  jitted = jax.jit(run_chunk, static_argnums=1, donate_argnums=0,
+                   out_shardings=(shardings, sharding.replicated(mesh)))
+  executables, compile_times = {}, {}  # per chunk length: compiled ahead, so its time is reported
+  pending = {}  # per chunk length: (start time, future) of a compilation started early
+  compiler = concurrent.futures.ThreadPoolExecutor(1)
   if resume:
     try:
       state = jax.device_put(checkpoint.load_state(run_dir, template), shardings)
@@ -96,6 +102,13 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
       os.makedirs(d)  # each seed's directory is a run directory of its own, for evaluate.py
       _write_config(d, dataclasses.replace(
           config, train=dataclasses.replace(tc, seed=tc.seed + i, n_seeds=1)))
+    if not config.agent.mask_snapshot:  # (a snapshot can still fail to load: no compile to wait for)
+      # the first chunk's program compiles in a thread (XLA releases the GIL) while the initial
+      # state's own program compiles and runs: it needs only the state's shapes and shardings
+      first = min(tc.chunk_iterations, tc.iterations)
+      abstract = jax.tree.map(lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s, weak_type=x.weak_type),
+                              template, shardings)
+      pending[first] = (time.time(), compiler.submit(jitted.lower(abstract, first).compile))
     state = jax.jit(init, out_shardings=shardings)(key)
     if config.agent.mask_snapshot:
       try:
@@ -110,14 +123,14 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
                                         mask_opt=jax.tree.map(mask, learner.mask_opt))
       state = jax.device_put(state.replace(learner=learner), shardings)
 
-  jitted = jax.jit(run_chunk, static_argnums=1, donate_argnums=0,
-                   out_shardings=(shardings, sharding.replicated(mesh)))
-  executables, compile_times = {}, {}  # per chunk length: compiled ahead, so its time is reported
-
   def compiled_chunk(length, state):
     if length not in executables:
-      t0 = time.time()
-      executables[length] = jitted.lower(state, length).compile()
+      if length in pending:
+        t0, future = pending.pop(length)
+        executables[length] = future.result()
+      else:
+        t0 = time.time()
+        executables[length] = jitted.lower(state, length).compile()
       compile_times[length] = time.time() - t0
       print(f"compiled the {length}-iteration training chunk in {compile_times[length]:.1f} s",
             file=sys.stderr)
