@@ -22,12 +22,7 @@ from common import emit, timed  # noqa: E402
 from mjxsort import exploration, presets, replay as rp  # noqa: E402
 from mjxsort.env import heightmap as hm  # noqa: E402
 from mjxsort.env.wrappers import make_reset_pool  # noqa: E402
-from mjxsort.training import make_train  # noqa: E402
-
-
-# the jax.named_scope names in mjxsort/training.py and mjxsort/env/sorting_env.py
-SCOPES = ("act", "env_step", "physics", "heightmap", "replay_add", "replay_sample", "update",
-          "replay_priorities", "reset_pool")
+from mjxsort.training import PROFILE_SCOPES, make_train  # noqa: E402
 
 
 def main():
@@ -72,7 +67,7 @@ def main():
         state, m = chunk(state)
         jax.block_until_ready(m)
       profile_summary.emit_summary(trace_dir, steps=args.chunk, top=15, hlo_text=chunk.as_text(),
-                                   scopes=SCOPES, n_envs=n_envs)  # a step = an iteration
+                                   scopes=PROFILE_SCOPES, n_envs=n_envs)  # a step = an iteration
     if args.breakdown:
       emit(bench="train_breakdown", n_envs=n_envs, dtype=args.dtype, iteration_ms=per_it * 1e3,
            **breakdown(config, env, agent, state))

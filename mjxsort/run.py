@@ -102,7 +102,7 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
       os.makedirs(d)  # each seed's directory is a run directory of its own, for evaluate.py
       _write_config(d, dataclasses.replace(
           config, train=dataclasses.replace(tc, seed=tc.seed + i, n_seeds=1)))
-    if not config.agent.mask_snapshot:  # (a snapshot can still fail to load: no compile to wait for)
+    if not config.agent.mask_snapshot:  # (its loading may still fail and return: no compile left running)
       # the first chunk's program compiles in a thread (XLA releases the GIL) while the initial
       # state's own program compiles and runs: it needs only the state's shapes and shardings
       first = min(tc.chunk_iterations, tc.iterations)

@@ -104,6 +104,11 @@ class TrainState:
   key: jax.Array
 
 
+# the jax.named_scope names of the training step (here and in mjxsort/env/sorting_env.py), by which
+# a profile's kernels are attributed to its parts (bench/train_speed.py --profile)
+PROFILE_SCOPES = ("act", "env_step", "physics", "heightmap", "replay_add", "replay_sample", "update",
+                  "replay_priorities", "reset_pool")
+
 METRIC_KEYS = ("episodes", "completed", "sorted", "episode_return", "episode_length", "pushes",
                "changes", "loss", "mask_loss", "updates", "q_sum", "q_count", "target_sum")
 
@@ -174,7 +179,7 @@ def make_train(config: RunConfig, mesh=None):
     ts, pool = carry
     ts = ts.replace(env_state=sharding.constrain_leading(mesh, ts.env_state))
     key, k_act, k_pool, k_learn = jax.random.split(ts.key, 4)
-    # named scopes: a profile's kernels are attributed to these parts (bench/train_speed.py --profile)
+    # each part under its named scope (PROFILE_SCOPES)
     with jax.named_scope("act"):
       action, counts, explore, q_chosen, eps = act(ts, k_act)
     with jax.named_scope("env_step"):
