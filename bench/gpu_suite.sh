@@ -3,8 +3,9 @@
 # Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p   -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
 #   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
-#   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step (per
-#      part: act, env_step/physics, env_step/heightmap, replay, update), the environment at 4096
+#   p: profiles of the `fast` preset: its update alone (per kernel; also timed with the joint s/s'
+#      forward and at batch 128) and its whole training step (per part: act, env_step/physics,
+#      env_step/heightmap, replay, update)
 set -u
 out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p}
 part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p}
@@ -22,11 +23,11 @@ heuristic() {
   cp /tmp/heuristic-eval/results.md "$out/heuristic_results.md" 2>/dev/null
 }
 if [ "$part" = p ]; then
-  run 170 learner_64_profile python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act 16 \
-    --profile /tmp/profile-learner-64
-  run 330 train_fast_profile python3 bench/train_speed.py --preset fast --n-envs 16 --updates 4 --dtype bfloat16 \
+  run 190 learner_64_profile python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act 16 \
+    --next-forward separate,joint --profile /tmp/profile-learner-64
+  run 90 learner_64_b128 python3 bench/learner_speed.py --size 64 --batches 128 --dtypes bfloat16 --act ""
+  run 300 train_fast_profile python3 bench/train_speed.py --preset fast --n-envs 16 --updates 4 --dtype bfloat16 \
     --chunk 20 --profile /tmp/profile-train-fast
-  run 80 env_4096 python3 bench/env_speed.py --batches 4096
   exit 0
 fi
 if [ "$part" = c ]; then

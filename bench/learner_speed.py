@@ -2,13 +2,16 @@
 mask fwd on s', mask fwd+bwd on s) per batch size and dtype, and greedy acting for many scenes.
 
   python bench/learner_speed.py [--batches 15,64,256] [--dtypes float32,bfloat16] [--act 1024]
-      [--norm fused,flax] [--size 224] [--seeds 1,3] [--profile DIR]
+      [--norm fused,flax] [--size 224] [--seeds 1,3] [--next-forward separate,joint] [--profile DIR]
 
 --seeds S vmaps the update over S independent learners (as `train.py --n-seeds S` does), each with
 its own batch: the figure is the time of all S updates together.
 
 --norm flax swaps in flax.linen.InstanceNorm (float32 statistics through a float32 copy of the
 activations, autodiff backward), the implementation the hand-written norm replaced, for comparison.
+
+--next-forward joint times the update with AgentConfig.joint_next_forward (each net run once on
+concat(s, s') instead of once on each).
 """
 
 import argparse
@@ -50,15 +53,18 @@ def main():
   p.add_argument("--act", default="1024", help="scene counts for greedy acting ('' for none)")
   p.add_argument("--norm", default="fused", help="fused (mjxsort's) and/or flax")
   p.add_argument("--seeds", default="1", help="learners vmapped side by side")
+  p.add_argument("--next-forward", default="separate", help="separate and/or joint (AgentConfig.joint_next_forward)")
   p.add_argument("--profile", default="", metavar="DIR",
                  help="also trace 5 updates of the first configuration into DIR (jax.profiler, Perfetto "
                       "trace) and print where their device time goes (bench/profile_summary.py)")
   args = p.parse_args()
   profiled = False
   n = args.size
-  for dtype, norm in ((d, m) for m in args.norm.split(",") for d in args.dtypes.split(",")):
+  forwards = args.next_forward.split(",")
+  for dtype, norm, forward in ((d, m, f) for m in args.norm.split(",") for d in args.dtypes.split(",")
+                               for f in forwards):
     networks.Norm = FlaxNorm if norm == "flax" else FUSED_NORM
-    agent = Agent(AgentConfig(), NetConfig(compute_dtype=dtype), 8)
+    agent = Agent(AgentConfig(joint_next_forward=forward == "joint"), NetConfig(compute_dtype=dtype), 8)
     for seeds, b in ((int(s), int(x)) for s in args.seeds.split(",") for x in args.batches.split(",")):
       stack = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (seeds,) + x.shape), tree)
       learner = jax.vmap(agent.init, (0, None))(jax.random.split(jax.random.PRNGKey(0), seeds), n)
@@ -79,7 +85,7 @@ def main():
         learner, info = update(learner, batch)
       jax.block_until_ready(info)
       per = (time.perf_counter() - t0) / reps
-      emit(bench="learner_update", dtype=dtype, norm=norm, seeds=seeds, batch=b, size=n,
+      emit(bench="learner_update", dtype=dtype, norm=norm, next_forward=forward, seeds=seeds, batch=b, size=n,
            update_ms=per * 1e3, updates_per_s=seeds / per, samples_per_s=seeds * b / per,
            compile_s=compile_s)
       if args.profile and not profiled:
@@ -88,9 +94,10 @@ def main():
           for _ in range(5):
             learner, info = update(learner, batch)
           jax.block_until_ready(info)
-        profile_summary.emit_summary(args.profile, steps=5, dtype=dtype, batch=b)  # a step = an update
+        profile_summary.emit_summary(args.profile, steps=5, dtype=dtype, batch=b,
+                                     next_forward=forward)  # a step = an update
     learner = agent.init(jax.random.PRNGKey(0), n)
-    for scenes in (int(x) for x in args.act.split(",") if x):
+    for scenes in (int(x) for x in args.act.split(",") if x and forward == forwards[0]):
       obs = jax.random.uniform(jax.random.PRNGKey(3), (scenes, n, n), maxval=0.05)
       act = jax.jit(lambda l, o: jax.vmap(ucb_action, (0, None, None, None))(
           agent.masked_q_maps(l, o), jnp.ones(8), 10, 1.0))

@@ -33,9 +33,10 @@ def load_events(trace_dir: str) -> list[dict]:
     return json.load(f)["traceEvents"]
 
 
-def kernel_times(events: list[dict]) -> tuple[dict[str, float], float, str]:
-  """Total microseconds per event name on the device tracks (or the host's XLA threads), their
-  sum, and which tracks were summed."""
+def kernel_stats(events: list[dict]) -> tuple[dict[str, float], dict[str, int], float, str]:
+  """Total microseconds per event name on the device tracks (or the host's XLA threads), the
+  number of events (launches) per name, the span from the first event's start to the last one's
+  end (us: busy time plus the gaps between kernels), and which tracks were summed."""
   processes = {e["pid"]: e["args"]["name"] for e in events if e.get("ph") == "M" and e.get("name") == "process_name"}
   threads = {(e["pid"], e["tid"]): e["args"]["name"] for e in events
              if e.get("ph") == "M" and e.get("name") == "thread_name"}
@@ -51,11 +52,14 @@ def kernel_times(events: list[dict]) -> tuple[dict[str, float], float, str]:
   else:
     xla = {key for key, name in threads.items() if "XLA" in name and "Client" not in name}
     keep, where = (lambda e: (e["pid"], e.get("tid")) in xla), "host XLA threads"
-  totals = collections.Counter()
+  totals, counts, start, end = collections.Counter(), collections.Counter(), float("inf"), 0.0
   for e in events:
     if e.get("ph") == "X" and keep(e):
-      totals[e.get("args", {}).get("hlo_op") or e["name"]] += float(e.get("dur", 0.0))
-  return dict(totals), float(sum(totals.values())), where
+      name = e.get("args", {}).get("hlo_op") or e["name"]
+      totals[name] += float(e.get("dur", 0.0))
+      counts[name] += 1
+      start, end = min(start, float(e["ts"])), max(end, float(e["ts"]) + float(e.get("dur", 0.0)))
+  return dict(totals), dict(counts), max(0.0, end - start), where
 
 
 def by_kind(totals: dict[str, float]) -> dict[str, float]:
@@ -92,16 +96,23 @@ def scope_times(totals: dict[str, float], names_to_scope: dict[str, str]) -> dic
 def emit_summary(trace_dir: str, steps: int, top: int = 25, hlo_text: str = "", scopes=(), **fields) -> None:
   """One JSON line per kernel and per kernel kind (the `top` largest), one per named scope where
   the program's HLO text is given, and one with the totals."""
-  totals, busy, where = kernel_times(load_events(trace_dir))
+  totals, counts, span, where = kernel_stats(load_events(trace_dir))
+  busy = float(sum(totals.values()))
   share = lambda us: us / busy if busy else 0.0
   for name, us in sorted(totals.items(), key=lambda kv: -kv[1])[:top]:
     emit(bench="profile_kernel", **fields, name=name[:120], ms_per_step=us / 1e3 / steps, share=share(us))
   for kind, us in sorted(by_kind(totals).items(), key=lambda kv: -kv[1])[:top]:
     emit(bench="profile_kind", **fields, kind=kind[:120], ms_per_step=us / 1e3 / steps, share=share(us))
   if hlo_text:
-    for scope, us in sorted(scope_times(totals, op_scopes(hlo_text, tuple(scopes))).items(), key=lambda kv: -kv[1]):
-      emit(bench="profile_scope", **fields, scope=scope, ms_per_step=us / 1e3 / steps, share=share(us))
-  emit(bench="profile_total", **fields, tracks=where, busy_ms_per_step=busy / 1e3 / steps, kernels=len(totals))
+    names_to_scope = op_scopes(hlo_text, tuple(scopes))
+    launches = scope_times(counts, names_to_scope)
+    for scope, us in sorted(scope_times(totals, names_to_scope).items(), key=lambda kv: -kv[1]):
+      emit(bench="profile_scope", **fields, scope=scope, ms_per_step=us / 1e3 / steps, share=share(us),
+           launches_per_step=launches.get(scope, 0) / steps)
+  # span - busy: the device idles between kernels (launch gaps, host work); a step made of many
+  # short kernels shows it as a span well above its busy time
+  emit(bench="profile_total", **fields, tracks=where, busy_ms_per_step=busy / 1e3 / steps,
+       span_ms_per_step=span / 1e3 / steps, launches_per_step=sum(counts.values()) / steps, kernels=len(totals))
 
 
 def main():

@@ -61,6 +61,11 @@ class AgentConfig:
   about 1/N of the activation memory. The batch size must divide by it. At 224 x 224 a float32
   update of batch 15 needs ~28 GiB of working memory on a CPU, in 5 parts ~4 GiB. Without the
   flag, train.py raises it by itself when the compiled program does not fit the free memory."""
+  joint_next_forward: bool = False
+  """Double DQN: run the online Q-net and the mask net on s and s' as one batch of 2B (the s'
+  half without gradient) instead of a pass each. The same update up to float rounding, in fewer
+  and larger kernels: faster where an update is bound by its kernel count (small maps), slower
+  where it is bound by memory traffic (224 x 224), as the backward pass then runs over 2B."""
 
   def __post_init__(self):
     if not 0.0 <= self.gamma < 1.0:
@@ -184,6 +189,8 @@ class Agent:
   # --- update ------------------------------------------------------------------------------------
   def update(self, learner: Learner, batch: Batch):
     """One gradient step of the Q-net, then of the mask net, on the same batch."""
+    if self.config.joint_next_forward and self.config.target == "double":
+      return self._joint_update(learner, batch)
     y = jax.lax.stop_gradient(self.targets(learner, batch))
 
     splits = self.config.update_splits
@@ -194,10 +201,8 @@ class Agent:
       return jnp.mean(td_loss(self.config, q_sa, target)), q_sa
 
     (loss, q_sa), grads = mean_value_and_grad(q_loss, learner.q_params, (batch.obs, batch.action, y), splits)
-    updates, q_opt = self.q_tx.update(grads, learner.q_opt, learner.q_params)
-    q_params = optax.apply_updates(learner.q_params, updates)
 
-    mask_params, mask_opt, mask_loss = learner.mask_params, learner.mask_opt, jnp.zeros(())
+    mask_loss, mgrads = jnp.zeros(()), None
     if self.config.use_mask:
       def m_loss(params, part):
         obs, action, changed = part
@@ -205,14 +210,59 @@ class Agent:
         return jnp.mean(optax.sigmoid_binary_cross_entropy(logits, changed.astype(jnp.float32))), logits
       (mask_loss, _), mgrads = mean_value_and_grad(m_loss, learner.mask_params,
                                                    (batch.obs, batch.action, batch.changed), splits)
+
+    return self._apply(learner, grads, mgrads, loss, mask_loss, q_sa, y)
+
+  def _apply(self, learner: Learner, grads, mgrads, loss, mask_loss, q_sa, y):
+    """Both optimiser steps (the mask net's where mgrads is given) and the update's info."""
+    updates, q_opt = self.q_tx.update(grads, learner.q_opt, learner.q_params)
+    q_params = optax.apply_updates(learner.q_params, updates)
+    mask_params, mask_opt = learner.mask_params, learner.mask_opt
+    if mgrads is not None:
       mupdates, mask_opt = self.mask_tx.update(mgrads, learner.mask_opt, learner.mask_params)
       mask_params = optax.apply_updates(learner.mask_params, mupdates)
-
     learner = learner.replace(q_params=q_params, q_opt=q_opt, mask_params=mask_params,
                               mask_opt=mask_opt, updates=learner.updates + 1)
     info = dict(loss=loss, mask_loss=mask_loss, td_error=q_sa - y, q_mean=jnp.mean(q_sa),
                 target_mean=jnp.mean(y))
     return learner, info
+
+  def _joint_update(self, learner: Learner, batch: Batch):
+    """update() for Double DQN with joint_next_forward: each net sees concat(s, s') once. The
+    mask net goes first, so that its s' half (pre-update weights, as in update()) can mask the
+    online argmax inside the Q-net's pass."""
+    c, splits = self.config, self.config.update_splits
+    both = lambda s, s_next: jnp.concatenate([s, s_next], axis=0)
+    q_target_next = jax.lax.stop_gradient(self.q_maps(learner.target_params, batch.next_obs))
+
+    mask_loss, mgrads = jnp.zeros(()), None
+    mask_next = jnp.zeros(batch.reward.shape, jnp.float32)  # placeholder, unused without the mask
+    if c.use_mask:
+      def m_loss(params, part):
+        obs, next_obs, action, changed = part
+        out = self.mask_net.apply(params, both(obs, next_obs))
+        logits = pick(out[:obs.shape[0]], action)
+        loss = jnp.mean(optax.sigmoid_binary_cross_entropy(logits, changed.astype(jnp.float32)))
+        return loss, jax.lax.stop_gradient(out[obs.shape[0]:])
+      (mask_loss, mask_next), mgrads = mean_value_and_grad(
+          m_loss, learner.mask_params, (batch.obs, batch.next_obs, batch.action, batch.changed), splits)
+
+    def q_loss(params, part):
+      obs, next_obs, action, reward, terminal, target_next, m_next = part
+      b = obs.shape[0]
+      q = self.q_maps(params, both(obs, next_obs))
+      q_online_next = jax.lax.stop_gradient(q[b:])
+      if c.use_mask:
+        q_online_next = networks.apply_mask(q_online_next, m_next, self.mask_threshold)
+      best = jnp.argmax(q_online_next.reshape(b, -1), axis=1)
+      next_value = target_next.reshape(b, -1)[jnp.arange(b), best]
+      y = jax.lax.stop_gradient(reward + learner.gamma * (1.0 - terminal.astype(jnp.float32)) * next_value)
+      q_sa = pick(q[:b], action)
+      return jnp.mean(td_loss(c, q_sa, y)), (q_sa, y)
+
+    data = (batch.obs, batch.next_obs, batch.action, batch.reward, batch.terminal, q_target_next, mask_next)
+    (loss, (q_sa, y)), grads = mean_value_and_grad(q_loss, learner.q_params, data, splits)
+    return self._apply(learner, grads, mgrads, loss, mask_loss, q_sa, y)
 
   def maybe_update_target(self, learner: Learner, iteration) -> Learner:
     """Hard target update every target_update_interval iterations; the gamma schedule moves only

@@ -279,3 +279,39 @@ def test_update_in_splits_is_the_whole_batch_update():
   # arithmetic, and Adam's first step turns their rounding noise into +-learning_rate.
   head = lambda p: p["params"]["head"]["kernel"]
   np.testing.assert_allclose(head(a.mask_params), head(b.mask_params), rtol=1e-4, atol=1e-6)
+
+
+def test_joint_next_forward_is_the_same_double_dqn_update():
+  """joint_next_forward runs each net once on concat(s, s'): its targets must be Double DQN's,
+  written out here from separate forward passes of the nets, and its update the separate path's."""
+  n, b = 32, 6
+  obs = jax.random.uniform(jax.random.PRNGKey(1), (b, n, n), maxval=0.04)
+  next_obs = jax.random.uniform(jax.random.PRNGKey(2), (b, n, n), maxval=0.04)
+  action = jnp.stack([jnp.arange(b) % 4, jnp.arange(b) * 3, 31 - jnp.arange(b)], axis=1)
+  reward, terminal = jnp.linspace(-0.5, 2.0, b), jnp.arange(b) % 3 == 0
+  batch = Batch(index=jnp.arange(b), obs=obs, next_obs=next_obs, action=action, reward=reward,
+                terminal=terminal, changed=jnp.arange(b) % 2 == 0, label=jnp.zeros(b))
+  # threshold 0.5: the near-zero initial mask logits mask about half of the actions
+  separate = Agent(AgentConfig(gamma=0.9), tiny_net_config(), 4, mask_threshold=0.5)
+  learner = separate.init(jax.random.PRNGKey(0), n)
+  learner = learner.replace(target_params=separate.init(jax.random.PRNGKey(3), n).q_params)
+
+  q_online = separate.q_net.apply(learner.q_params, next_obs)
+  keep = jax.nn.sigmoid(separate.mask_net.apply(learner.mask_params, next_obs)) >= 0.5
+  assert 0.1 < float(jnp.mean(keep)) < 0.9
+  best = jnp.argmax(jnp.where(keep, q_online, -jnp.inf).reshape(b, -1), axis=1)
+  q_target = separate.q_net.apply(learner.target_params, next_obs).reshape(b, -1)[jnp.arange(b), best]
+  y = reward + 0.9 * (1.0 - terminal) * q_target
+  q_sa = separate.q_net.apply(learner.q_params, obs)[jnp.arange(b), action[:, 1], action[:, 2], action[:, 0]]
+
+  ref, ref_info = jax.jit(separate.update)(learner, batch)
+  head = lambda p: p["params"]["head"]["kernel"]
+  for splits in (1, 3):
+    joint = Agent(AgentConfig(gamma=0.9, joint_next_forward=True, update_splits=splits), tiny_net_config(), 4,
+                  mask_threshold=0.5)
+    out, info = jax.jit(joint.update)(learner, batch)
+    np.testing.assert_allclose(info["td_error"], q_sa - y, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(info["mask_loss"], ref_info["mask_loss"], rtol=1e-5)
+    for u, v in zip(jax.tree.leaves(out.q_params), jax.tree.leaves(ref.q_params)):
+      np.testing.assert_allclose(u, v, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(head(out.mask_params), head(ref.mask_params), rtol=1e-4, atol=1e-6)
