@@ -1,0 +1,56 @@
+"""`python -m mjxsort.compare OUT.png LABEL=RUN_DIR [LABEL=RUN_DIR ...]`: the learning curves of
+several training runs in one figure, each run's seeds as their mean and range (a run directory of
+train.py: its metrics.jsonl, or seed*/metrics.jsonl for --n-seeds)."""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+
+from mjxsort import plots
+
+
+def load_seeds(run_dir: str) -> list[list[dict]]:
+  """The metrics rows of each seed of a run directory."""
+  paths = sorted(glob.glob(os.path.join(run_dir, "seed*", "metrics.jsonl")))
+  if not paths and os.path.isfile(os.path.join(run_dir, "metrics.jsonl")):
+    paths = [os.path.join(run_dir, "metrics.jsonl")]
+  if not paths:
+    raise ValueError(f"{run_dir}: no metrics.jsonl (nor seed*/metrics.jsonl); is it a train.py run directory?")
+  runs = []
+  for p in paths:
+    with open(p) as f:
+      rows = [json.loads(line) for line in f if line.strip()]
+    if not rows:
+      raise ValueError(f"{p}: no metrics rows yet")
+    runs.append(rows)
+  return runs
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  p.add_argument("out", help="PNG file to write (not overwritten unless --force)")
+  p.add_argument("runs", nargs="+", metavar="LABEL=RUN_DIR")
+  p.add_argument("--keys", default="completion_rate,objects_sorted,change_rate,mean_q,mean_target",
+                 help="metrics to plot, one panel each")
+  p.add_argument("--force", action="store_true", help="replace an existing OUT")
+  args = p.parse_args(argv)
+  if os.path.exists(args.out) and not args.force:
+    p.error(f"{args.out} exists; pass --force to replace it")
+  groups = {}
+  for item in args.runs:
+    label, sep, run_dir = item.partition("=")
+    if not sep or not label or not run_dir:
+      p.error(f"expected LABEL=RUN_DIR, got {item!r}")
+    try:
+      groups[label] = load_seeds(run_dir)
+    except ValueError as e:
+      p.error(str(e))
+  plots.save_run_comparison(args.out, groups, tuple(k for k in args.keys.split(",") if k))
+  print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+  main()
