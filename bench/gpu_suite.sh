@@ -25,9 +25,9 @@ heuristic() {
 if [ "$part" = p ]; then
   run 190 learner_64_profile python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act 16 \
     --next-forward separate,joint --profile /tmp/profile-learner-64
-  run 90 learner_64_b128 python3 bench/learner_speed.py --size 64 --batches 128 --dtypes bfloat16 --act ""
   run 300 train_fast_profile python3 bench/train_speed.py --preset fast --n-envs 16 --updates 4 --dtype bfloat16 \
     --chunk 20 --profile /tmp/profile-train-fast
+  run 90 learner_64_b128 python3 bench/learner_speed.py --size 64 --batches 128 --dtypes bfloat16 --act ""
   exit 0
 fi
 if [ "$part" = c ]; then
