@@ -99,6 +99,15 @@ def pick(q_maps: jax.Array, action: jax.Array) -> jax.Array:
   return q_maps[b, action[:, 1], action[:, 2], action[:, 0]]
 
 
+def double_dqn_target(reward, terminal, gamma, q_online_next, q_target_next) -> jax.Array:
+  """r + gamma (1 - terminal) Q_target(s', argmax_a' Q_online(s', a')), with Q_online already
+  masked; the maps are (B, H, W, K)."""
+  b = q_online_next.shape[0]
+  best = jnp.argmax(q_online_next.reshape(b, -1), axis=1)
+  next_value = q_target_next.reshape(b, -1)[jnp.arange(b), best]
+  return reward + gamma * (1.0 - terminal.astype(jnp.float32)) * next_value
+
+
 def mean_value_and_grad(loss_fn, params, data, splits: int):
   """jax.value_and_grad(loss_fn, has_aux=True)(params, data) for a loss_fn that returns the mean
   over the leading (batch) axis of `data` and a per-sample aux, computed on `splits` equal parts
@@ -169,13 +178,10 @@ class Agent:
     if c.target == "none":
       return batch.label
     q_target_next = self.q_maps(learner.target_params, batch.next_obs)
-    b = q_target_next.shape[0]
     if c.target == "double":
-      q_online_next = self.masked_q_maps(learner, batch.next_obs)
-      best = jnp.argmax(q_online_next.reshape(b, -1), axis=1)
-      next_value = q_target_next.reshape(b, -1)[jnp.arange(b), best]
-    else:
-      next_value = jnp.max(q_target_next.reshape(b, -1), axis=1)
+      return double_dqn_target(batch.reward, batch.terminal, learner.gamma,
+                               self.masked_q_maps(learner, batch.next_obs), q_target_next)
+    next_value = jnp.max(q_target_next.reshape(q_target_next.shape[0], -1), axis=1)
     bootstrap = learner.gamma * (1.0 - batch.terminal.astype(jnp.float32))
     return batch.reward + bootstrap * next_value
 
@@ -254,9 +260,7 @@ class Agent:
       q_online_next = jax.lax.stop_gradient(q[b:])
       if c.use_mask:
         q_online_next = networks.apply_mask(q_online_next, m_next, self.mask_threshold)
-      best = jnp.argmax(q_online_next.reshape(b, -1), axis=1)
-      next_value = target_next.reshape(b, -1)[jnp.arange(b), best]
-      y = jax.lax.stop_gradient(reward + learner.gamma * (1.0 - terminal.astype(jnp.float32)) * next_value)
+      y = jax.lax.stop_gradient(double_dqn_target(reward, terminal, learner.gamma, q_online_next, target_next))
       q_sa = pick(q[:b], action)
       return jnp.mean(td_loss(c, q_sa, y)), (q_sa, y)
 
