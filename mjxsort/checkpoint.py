@@ -45,6 +45,18 @@ def seed_dirs(run_dir: str, seed: int, n_seeds: int) -> list[str]:
   return [os.path.join(run_dir, f"seed{seed + i}") for i in range(n_seeds)]
 
 
+def side_by_side_seed_dirs(run_dir: str) -> list[str]:
+  """The seed directories of a run that trained several seeds side by side (by its config.json),
+  else []."""
+  path = os.path.join(run_dir, "config.json")
+  if not os.path.isfile(path):
+    return []
+  with open(path) as f:
+    train = json.load(f).get("train", {})
+  n = train.get("n_seeds", 1)
+  return seed_dirs(run_dir, train.get("seed", 0), n) if n > 1 else []
+
+
 def save_state(run_dir: str, state, iteration: int):
   d = os.path.join(run_dir, "checkpoint")
   os.makedirs(d, exist_ok=True)

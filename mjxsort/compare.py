@@ -1,24 +1,23 @@
 """`python -m mjxsort.compare OUT.png LABEL=RUN_DIR [LABEL=RUN_DIR ...]`: the learning curves of
 several training runs in one figure, each run's seeds as their mean and range (a run directory of
-train.py: its metrics.jsonl, or seed*/metrics.jsonl for --n-seeds)."""
+train.py: its metrics.jsonl, or each seed directory's for --n-seeds)."""
 
 from __future__ import annotations
 
 import argparse
-import glob
 import json
 import os
 
-from mjxsort import plots
+from mjxsort import checkpoint, plots
 
 
 def load_seeds(run_dir: str) -> list[list[dict]]:
   """The metrics rows of each seed of a run directory."""
-  paths = sorted(glob.glob(os.path.join(run_dir, "seed*", "metrics.jsonl")))
-  if not paths and os.path.isfile(os.path.join(run_dir, "metrics.jsonl")):
-    paths = [os.path.join(run_dir, "metrics.jsonl")]
-  if not paths:
-    raise ValueError(f"{run_dir}: no metrics.jsonl (nor seed*/metrics.jsonl); is it a train.py run directory?")
+  dirs = checkpoint.side_by_side_seed_dirs(run_dir) or [run_dir]
+  paths = [os.path.join(d, "metrics.jsonl") for d in dirs]
+  missing = [os.path.dirname(p) for p in paths if not os.path.isfile(p)]
+  if missing:
+    raise ValueError(f"{run_dir}: no metrics.jsonl in {', '.join(missing)}; is it a train.py run directory?")
   runs = []
   for p in paths:
     with open(p) as f:

@@ -77,7 +77,7 @@ def main(argv=None):
     eval_config = EvalConfig(**cli.overrides_from_args(args, EvalConfig))
     scene_list = sc.load_scenes(args.scenes)
     policy = " ".join(args.policy)
-    seed_runs = _seed_runs(args.policy[0]) if len(args.policy) == 1 else _separate_runs(args)
+    seed_runs = checkpoint.side_by_side_seed_dirs(args.policy[0]) if len(args.policy) == 1 else _separate_runs(args)
     out = args.out or (f"eval-{policy}" if policy in ("heuristic", "random") else os.path.join(policy, "eval"))
     if os.path.exists(out) and os.listdir(out) and not args.force:
       raise ValueError(f"output directory {out} exists and is not empty; pass --force to overwrite")
@@ -110,15 +110,6 @@ def main(argv=None):
 METRICS = ("complete_pct", "gmax_mean", "change_pct", "na_mean")
 
 
-def _seed_runs(policy: str) -> list[str]:
-  """The seed directories of a run that trained several seeds side by side, else []."""
-  path = os.path.join(policy, "config.json")
-  if not os.path.isfile(path):
-    return []
-  with open(path) as f:
-    train = json.load(f).get("train", {})
-  n = train.get("n_seeds", 1)
-  return checkpoint.seed_dirs(policy, train.get("seed", 0), n) if n > 1 else []
 
 
 def _separate_runs(args) -> list[str]:
@@ -129,7 +120,7 @@ def _separate_runs(args) -> list[str]:
   for d in runs:
     if d in ("heuristic", "random") or not os.path.isfile(os.path.join(d, "config.json")):
       raise ValueError(f"--policy {d}: several policies must all be run directories (config.json)")
-    if _seed_runs(d):
+    if checkpoint.side_by_side_seed_dirs(d):
       raise ValueError(f"--policy {d} holds several seeds itself; give its seed directories instead")
   names = [os.path.basename(os.path.normpath(d)) for d in runs]
   if len(set(names)) < len(names):

@@ -21,6 +21,7 @@ def test_compare_draws_the_seed_mean_and_range(tmp_path):
                                         {"iteration": 150, "mean_q": 9.0}])
   _write_run(tmp_path / "a" / "seed1", [{"iteration": 50, "mean_q": 3.0}, {"iteration": 100, "mean_q": -2.0}])
   _write_run(tmp_path / "b", [{"iteration": 50, "mean_q": None}, {"iteration": 100, "mean_q": 0.5}])
+  (tmp_path / "a" / "config.json").write_text(json.dumps({"train": {"seed": 0, "n_seeds": 2}}))
   groups = {"a": compare.load_seeds(str(tmp_path / "a")), "b": compare.load_seeds(str(tmp_path / "b"))}
   assert [len(groups["a"]), len(groups["b"])] == [2, 1]
   drawn = plots.save_run_comparison(str(tmp_path / "cmp.png"), groups, keys=("mean_q", "not_logged"))
