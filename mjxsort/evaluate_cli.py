@@ -77,7 +77,8 @@ def main(argv=None):
     eval_config = EvalConfig(**cli.overrides_from_args(args, EvalConfig))
     scene_list = sc.load_scenes(args.scenes)
     policy = " ".join(args.policy)
-    seed_runs = checkpoint.side_by_side_seed_dirs(args.policy[0]) if len(args.policy) == 1 else _separate_runs(args)
+    seed_runs = (checkpoint.side_by_side_seed_dirs(args.policy[0]) if len(args.policy) == 1
+                 else _separate_runs(args))
     out = args.out or (f"eval-{policy}" if policy in ("heuristic", "random") else os.path.join(policy, "eval"))
     if os.path.exists(out) and os.listdir(out) and not args.force:
       raise ValueError(f"output directory {out} exists and is not empty; pass --force to overwrite")
@@ -108,8 +109,6 @@ def main(argv=None):
 
 
 METRICS = ("complete_pct", "gmax_mean", "change_pct", "na_mean")
-
-
 
 
 def _separate_runs(args) -> list[str]:
