@@ -1,6 +1,6 @@
 """`python evaluate.py`: evaluate a policy on the thesis test protocol (or any scene file).
 
-  python evaluate.py --policy RUN_DIR|heuristic|random [--scenes protocol|FILE.json] [--out DIR]
+  python evaluate.py --policy RUN_DIR|heuristic|random [--scenes protocol|protocol-2|FILE] [--out DIR]
   python evaluate.py --policy RUN_DIR_A RUN_DIR_B ... --out DIR   (separate runs of several seeds)
   (several seeds, of one --n-seeds run or separate runs: each seed, then mean +- std over them)
   python evaluate.py --compare EVAL_A EVAL_B ...
@@ -30,7 +30,9 @@ def build_parser():
   p.add_argument("--policy", nargs="+", metavar="POLICY",
                  help="training run directory (config.json + policy.npz), heuristic or random; "
                       "several run directories (seeds of one configuration): each, then mean +- std")
-  p.add_argument("--scenes", default="protocol", help="'protocol' (the shipped 40 scenes) or a scene file")
+  p.add_argument("--scenes", default="protocol",
+                 help="'protocol' (the shipped 40 scenes), 'protocol-2' (the same with 1 cube and 1 cuboid) "
+                      "or a scene file")
   p.add_argument("--out", default=None, help="output directory (default: <run>/eval or eval-<policy>)")
   p.add_argument("--force", action="store_true", help="overwrite an existing output directory")
   p.add_argument("--plot-episodes", type=int, default=4, help="episodes with Q-value curves and strips")
@@ -211,6 +213,8 @@ def _pictures(out, env, scene_list, records, traces, n_plot):
     plots.save_q_curve(os.path.join(out, f"q_values_{i:02d}.png"), r["predicted_q"], r["true_return"],
                        f"{r['scene']}: predicted vs true discounted return")
     k = min(len(r["actions"]), traces["frames"].shape[1])
+    if k == 0:  # the scene was complete before the first push
+      continue
     plots.save_strip(os.path.join(out, f"strip_{i:02d}.png"), c, traces["frames"][i][:k].astype(np.float32),
                      r["actions"][:k])
 

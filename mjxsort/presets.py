@@ -37,9 +37,12 @@ def fast() -> RunConfig:
 
 
 def tiny() -> RunConfig:
-  """Learns on a 2-core CPU in a few minutes: 32 x 32 map, 4 rotations, one cube and one cuboid,
-  tiny nets, short schedules, 8 scenes in parallel. 1,000 iterations: at 600 several seeds had
-  only begun to learn (docs/RESULTS.md)."""
+  """Learns on a 2-core CPU in a few minutes per seed: 32 x 32 map, 4 rotations, one cube and one
+  cuboid, tiny nets, short schedules, 8 scenes in parallel, 2 updates of batch 15 per iteration
+  (3.75 samples per push). 1,000 iterations: at 600 several seeds had only begun to learn; with
+  1 update per iteration (the preset until 2026-12-16) 4 seeds sorted 0.45 of 2 objects per
+  episode at the end, with 2 updates 1.08 at 1.5 x the CPU time, and more per CPU second
+  (docs/RESULTS.md, "Updates per push")."""
   return RunConfig(
       # at 12.5 mm pixels a pushed cube changes only a few pixels: a lower change threshold
       env=tiny_env_config(n_cubes=1, n_cuboids=1, change_pixels_224=100),
@@ -47,8 +50,8 @@ def tiny() -> RunConfig:
       agent=AgentConfig(target_update_interval=25),
       replay=ReplayConfig(capacity=1000),
       explore=ExploreConfig(epsilon_decay_iterations=250, learning_starts=40),
-      train=TrainConfig(iterations=1000, n_envs=8, chunk_iterations=50, checkpoint_interval=200,
-                        reset_pool_size=16))
+      train=TrainConfig(iterations=1000, n_envs=8, updates_per_iteration=2, chunk_iterations=50,
+                        checkpoint_interval=200, reset_pool_size=16))
 
 
 PRESETS = {"fast": fast, "thesis": thesis, "tiny": tiny}

@@ -9,6 +9,9 @@ x, y are table coordinates (origin at the table centre, x to the right, y away f
 
 `python -m mjxsort.scenes [--out FILE]` writes the protocol (40 scenes: 25 training-like,
 10 with a random split of the 6 objects between the types, 5 challenging arrangements).
+`--cubes 1 --cuboids 1` writes the same protocol for a smaller task (the shipped "protocol-2",
+for `--preset tiny`): its random split keeps at least one object of each type, as the thesis'
+does, and its challenging scenes keep the first cubes and cuboids of each 6-object arrangement.
 """
 
 from __future__ import annotations
@@ -115,11 +118,15 @@ def parse_scenes(doc, source="scene file", workspace_half=0.2) -> list[Scene]:
   return scenes
 
 
+SHIPPED = {"protocol": "protocol.json", "protocol-2": "protocol-2.json"}
+"""Scene sets shipped with the package, by name: the thesis' protocol, and its 2-object version."""
+
+
 def load_scenes(path) -> list[Scene]:
-  """Reads a scene file, or the shipped protocol for path == "protocol"."""
-  if str(path) == "protocol":
-    text = resources.files("mjxsort.data").joinpath("protocol.json").read_text()
-    return parse_scenes(json.loads(text), "protocol")
+  """Reads a scene file, or a shipped scene set for a name in SHIPPED ("protocol", ...)."""
+  if str(path) in SHIPPED:
+    text = resources.files("mjxsort.data").joinpath(SHIPPED[str(path)]).read_text()
+    return parse_scenes(json.loads(text), str(path))
   try:
     with open(path) as f:
       doc = json.load(f)
@@ -189,10 +196,16 @@ def batch_specs(scenes, config: EnvConfig):
 
 # --- the protocol -----------------------------------------------------------------------------------
 def _random_objects(rng, n_cubes, n_cuboids, config):
+  """Objects drawn like a training scene's, drawn again while every one of them would start in its
+  own goal region (a scene with nothing to do; at 6 objects it never happens in the protocol)."""
   sx, sy = config.spawn_region
   types = ["cube"] * n_cubes + ["cuboid"] * n_cuboids
-  return tuple(SceneObject(t, float(rng.uniform(-sx / 2, sx / 2)), float(rng.uniform(-sy / 2, sy / 2)),
-                           float(rng.uniform(0, 2 * math.pi))) for t in types)
+  while True:
+    objects = tuple(SceneObject(t, float(rng.uniform(-sx / 2, sx / 2)), float(rng.uniform(-sy / 2, sy / 2)),
+                                float(rng.uniform(0, 2 * math.pi))) for t in types)
+    if not all(o.x < -config.goal_boundary if o.type == "cube" else o.x > config.goal_boundary
+               for o in objects):
+      return objects
 
 
 def _challenging(config: EnvConfig) -> list[Scene]:
@@ -219,27 +232,41 @@ def _challenging(config: EnvConfig) -> list[Scene]:
           Scene("challenge_by_walls", by_walls, "challenging")]
 
 
-def make_protocol(config: EnvConfig = EnvConfig(), seed: int = PROTOCOL_SEED) -> list[Scene]:
-  """The thesis' 40 test scenes, generated deterministically from `seed`."""
+def _first_of_each(scene: Scene, n_cubes: int, n_cuboids: int) -> Scene:
+  cubes = [o for o in scene.objects if o.type == "cube"][:n_cubes]
+  cuboids = [o for o in scene.objects if o.type == "cuboid"][:n_cuboids]
+  return dataclasses.replace(scene, objects=tuple(o for o in scene.objects if o in cubes or o in cuboids))
+
+
+def make_protocol(config: EnvConfig = EnvConfig(), seed: int = PROTOCOL_SEED, n_cubes: int = 3,
+                  n_cuboids: int = 3) -> list[Scene]:
+  """The thesis' 40 test scenes (3 cubes and 3 cuboids), generated deterministically from `seed`;
+  other counts give the same design for a task of that size (at most 3 of each)."""
+  if not (1 <= n_cubes <= 3 and 1 <= n_cuboids <= 3):
+    raise ValueError(f"the protocol takes 1 to 3 cubes and 1 to 3 cuboids, got {n_cubes} and {n_cuboids}")
+  total = n_cubes + n_cuboids
   rng = np.random.default_rng(seed)
-  scenes = [Scene(f"train_like_{i:02d}", _random_objects(rng, 3, 3, config), "training")
+  scenes = [Scene(f"train_like_{i:02d}", _random_objects(rng, n_cubes, n_cuboids, config), "training")
             for i in range(25)]
   for i in range(10):
-    n_cubes = int(rng.integers(1, 6))  # 1..5 cubes, the rest cuboids
-    scenes.append(Scene(f"random_split_{i:02d}", _random_objects(rng, n_cubes, 6 - n_cubes, config),
+    cubes = int(rng.integers(1, total))  # at least one object of each type
+    scenes.append(Scene(f"random_split_{i:02d}", _random_objects(rng, cubes, total - cubes, config),
                         "random_split"))
-  return scenes + _challenging(config)
+  return scenes + [_first_of_each(s, n_cubes, n_cuboids) for s in _challenging(config)]
 
 
 def main(argv=None):
   p = argparse.ArgumentParser(description="Write the thesis test protocol as a scene file.")
   p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "data", "protocol.json"))
   p.add_argument("--seed", type=int, default=PROTOCOL_SEED)
+  p.add_argument("--cubes", type=int, default=3, help="cubes per scene (1-3; the thesis: 3)")
+  p.add_argument("--cuboids", type=int, default=3, help="cuboids per scene (1-3; the thesis: 3)")
   p.add_argument("--force", action="store_true", help="overwrite an existing file")
   args = p.parse_args(argv)
   try:
-    save_scenes(make_protocol(seed=args.seed), args.out, force=args.force)
-  except FileExistsError as e:
+    save_scenes(make_protocol(seed=args.seed, n_cubes=args.cubes, n_cuboids=args.cuboids), args.out,
+                force=args.force)
+  except (FileExistsError, ValueError) as e:
     raise SystemExit(f"error: {e}")
   print(f"wrote {args.out}")
 

@@ -70,6 +70,30 @@ def test_protocol_file_is_shipped_and_matches_generator(tmp_path):
   assert r.returncode != 0 and "exists" in r.stderr
 
 
+def test_two_object_protocol_is_shipped_and_keeps_the_design(tmp_path):
+  """protocol-2 (for `--preset tiny`): the thesis protocol's 40 scenes with 1 cube and 1 cuboid;
+  no scene starts with every object already in its own goal region (x < -0.1 m for cubes, > +0.1
+  m for cuboids), and the challenging scenes are the 6-object ones cut down to their first cube
+  and cuboid, placed where they were."""
+  small = scenes.load_scenes("protocol-2")
+  full = scenes.load_scenes("protocol")
+  assert [s.name for s in small] == [s.name for s in full]
+  assert all(s.n_cubes == 1 and s.n_cuboids == 1 for s in small)
+  in_own_goal = lambda o: o.x < -0.1 if o.type == "cube" else o.x > 0.1
+  assert not any(all(in_own_goal(o) for o in s.objects) for s in small)
+  for cut, whole in zip(small[-5:], full[-5:]):
+    assert cut.subset == whole.subset == "challenging"
+    first = [next(o for o in whole.objects if o.type == t) for t in ("cube", "cuboid")]
+    assert sorted(cut.objects, key=lambda o: o.type) == first, cut.name
+  out = tmp_path / "p2.json"
+  subprocess.run([sys.executable, "-m", "mjxsort.scenes", "--cubes", "1", "--cuboids", "1", "--out",
+                  str(out)], check=True, cwd=ROOT)
+  assert scenes.load_scenes(out) == small  # deterministic
+  r = subprocess.run([sys.executable, "-m", "mjxsort.scenes", "--cubes", "4", "--out", str(tmp_path / "x.json")],
+                     cwd=ROOT, capture_output=True, text=True)
+  assert r.returncode != 0 and "1 to 3 cubes" in r.stderr
+
+
 @pytest.mark.parametrize("mutate, message", [
     (lambda d: d.update(format="other/2"), "field 'format'"),
     (lambda d: d["scenes"][0].pop("name"), "scene #0: field 'name'"),

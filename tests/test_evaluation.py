@@ -34,6 +34,21 @@ def test_metrics_from_hand_made_traces():
   assert none["na_mean"] is None and none["complete_pct"] == 0.0
 
 
+def test_pictures_skip_an_episode_that_was_complete_before_the_first_push(tmp_path):
+  """A scene whose objects all start in their own goal regions ends at once: no strip for it,
+  the other pictures are drawn."""
+  from types import SimpleNamespace
+  from mjxsort import evaluate_cli
+  cfg = presets.tiny().env
+  n = cfg.heightmap_size
+  records = [dict(scene="done", actions=[], predicted_q=[], true_return=[]),
+             dict(scene="one", actions=[[1, 3, 4]], predicted_q=[1.0], true_return=[2.0])]
+  traces = dict(frames=np.zeros((2, 1, n, n), np.float32))
+  evaluate_cli._pictures(str(tmp_path), SimpleNamespace(config=cfg), None, records, traces, 2)
+  assert not (tmp_path / "strip_00.png").exists()
+  assert (tmp_path / "strip_01.png").exists() and (tmp_path / "action_heatmap.png").exists()
+
+
 def test_discounted_return_by_hand():
   np.testing.assert_allclose(ev.discounted_returns(np.array([-0.5, 2.0, 12.0]), 0.5),
                              [-0.5 + 0.5 * 2 + 0.25 * 12, 2 + 0.5 * 12, 12])
@@ -107,9 +122,9 @@ def _check_video(out):
 def tiny_checkpoint(tmp_path_factory):
   out = tmp_path_factory.mktemp("ckpt") / "run"
   # the same flags as the training tests, so that the compiled program comes from the cache
-  flags = ["--preset", "tiny", "--n-envs", "2", "--chunk-iterations", "10", "--checkpoint-interval",
-           "10", "--reset-pool-size", "4", "--learning-starts", "5", "--capacity", "64", "--quiet",
-           "--iterations", "20"]
+  flags = ["--preset", "tiny", "--n-envs", "2", "--updates-per-iteration", "1",
+           "--chunk-iterations", "10", "--checkpoint-interval", "10", "--reset-pool-size", "4",
+           "--learning-starts", "5", "--capacity", "64", "--quiet", "--iterations", "20"]
   r = subprocess.run([sys.executable, "train.py", *flags, "--out-dir", str(out)],
                      cwd=ROOT, capture_output=True, text=True)
   assert r.returncode == 0, r.stderr

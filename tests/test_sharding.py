@@ -20,7 +20,7 @@ from mjxsort.training import make_train, state_shardings
 
 assert len(jax.devices()) == 4, jax.devices()
 cfg = presets.with_overrides(presets.tiny(), dict(
-    train=dict(n_envs=4, chunk_iterations=8, reset_pool_size=4),
+    train=dict(n_envs=4, updates_per_iteration=1, chunk_iterations=8, reset_pool_size=4),
     # one iteration, learning from the first (4 scenes fill the batch of 4): one push per scene,
     # before the physics amplifies float reassociation (24 physics steps per push: starts 0.1 mm
     # apart end up to 6 mm apart in the C engine too); over 8 pushes, one 2-core machine saw 5

@@ -17,7 +17,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def small_config(**train):
   cfg = presets.tiny()
-  values = dict(iterations=20, n_envs=2, chunk_iterations=10, checkpoint_interval=10, reset_pool_size=4)
+  values = dict(iterations=20, n_envs=2, updates_per_iteration=1, chunk_iterations=10,
+                checkpoint_interval=10, reset_pool_size=4)
   values.update(train)
   return presets.with_overrides(cfg, dict(train=values, explore=dict(learning_starts=5),
                                           replay=dict(capacity=64)))
@@ -27,9 +28,9 @@ def _cli(args):
   return subprocess.run([sys.executable, "train.py", *args], cwd=ROOT, capture_output=True, text=True)
 
 
-SMALL_FLAGS = ["--preset", "tiny", "--n-envs", "2", "--chunk-iterations", "10",
-               "--checkpoint-interval", "10", "--reset-pool-size", "4", "--learning-starts", "5",
-               "--capacity", "64", "--quiet"]
+SMALL_FLAGS = ["--preset", "tiny", "--n-envs", "2", "--updates-per-iteration", "1",
+               "--chunk-iterations", "10", "--checkpoint-interval", "10", "--reset-pool-size", "4",
+               "--learning-starts", "5", "--capacity", "64", "--quiet"]
 
 
 def test_small_flags_are_small_config():
@@ -258,24 +259,23 @@ def test_a_later_chunk_that_does_not_fit_keeps_the_run(tmp_path, monkeypatch, ca
 @pytest.mark.slow
 def test_tiny_preset_learns_on_cpu(tmp_path):
   """`--preset tiny` end to end: objects sorted per episode and the change rate rise clearly
-  between the first and the last three chunks. Measured on the 2-core CPU, 4 seeds side by side
-  (`--n-seeds 4`, docs/RESULTS.md): sorted +0.18 to +1.20 (0.02-0.05 -> 0.21-1.24), change
-  0.14-0.20 -> 0.37-0.78, completion 0-0.04 -> 0.06-0.62. (At 600 iterations the same seeds
-  gained +0.065 to +0.52, one of four under the +0.08 here, and with the 1 cm margin three of four:
-  the test passed on seed 0's float path, so the preset was lengthened to 1,000.) The same
-  seed-0 run on another 2-core machine (AMD EPYC, 2026-12-16, another float path): sorted 0.049 ->
-  0.089 (+0.04), change 0.17 -> 0.41, completion 0.018 -> 0.044; the sorted bound is therefore
-  +0.03, and the change rate's rise (a policy that does not learn keeps its random-push 0.14-0.20)
-  is the sharper check."""
+  between the first and the last three chunks. Measured on the 2-core CPU with the preset's 2
+  updates per iteration, 4 seeds side by side (`--n-seeds 4`, docs/runs/tiny-learner-cpu/updates2):
+  sorted +0.52 to +1.33 (0.02-0.11 -> 0.59-1.34), change 0.16-0.22 -> 0.66-0.78 (3.4-4.7 x),
+  completion 0-0.04 -> 0.00-0.73 (the weakest seed sorts 0.59 but completes no episode, so
+  completion is not asserted). With 1 update per iteration (the preset before) the same seeds rose
+  by only +0.11 to +0.83, and seed 0 on another 2-core machine's float path by +0.04: hence
+  bounds well under the weakest seed, +0.15 sorted and 2.5 x the change rate (a policy that does
+  not learn keeps its random-push 0.14-0.22)."""
   out = tmp_path / "tiny"
   r = _cli(["--preset", "tiny", "--out-dir", str(out), "--quiet"])
   assert r.returncode == 0, r.stderr
   rows = [json.loads(line) for line in open(out / "metrics.jsonl")]
   first, last = rows[:3], rows[-3:]
   mean = lambda rs, k: float(np.mean([r[k] or 0.0 for r in rs]))
-  assert mean(last, "objects_sorted") > mean(first, "objects_sorted") + 0.03, rows
-  assert mean(last, "change_rate") > 1.8 * mean(first, "change_rate"), rows
-  assert mean(last, "completion_rate") > mean(first, "completion_rate"), rows
+  assert mean(last, "objects_sorted") > mean(first, "objects_sorted") + 0.15, rows
+  assert mean(last, "change_rate") > 2.5 * mean(first, "change_rate"), rows
+  assert rows[-1]["updates"] == 50 * 2, rows[-1]  # the preset's 2 updates in each iteration
   assert (out / "learning_curve.png").stat().st_size > 1000
   assert (out / "policy.npz").exists()
 
