@@ -258,17 +258,18 @@ def test_a_later_chunk_that_does_not_fit_keeps_the_run(tmp_path, monkeypatch, ca
 
 @pytest.mark.slow
 def test_tiny_preset_learns_on_cpu(tmp_path):
-  """`--preset tiny` end to end: objects sorted per episode and the change rate rise clearly
-  between the first and the last three chunks. Measured on the 2-core CPU with the preset's 2
-  updates per iteration, 4 seeds side by side (`--n-seeds 4`, docs/runs/tiny-learner-cpu/updates2):
-  sorted +0.52 to +1.33 (0.02-0.11 -> 0.59-1.34), change 0.16-0.22 -> 0.66-0.78 (3.4-4.7 x),
-  completion 0-0.04 -> 0.00-0.73 (the weakest seed sorts 0.59 but completes no episode, so
-  completion is not asserted). With 1 update per iteration (the preset before) the same seeds rose
-  by only +0.11 to +0.83, and seed 0 on another 2-core machine's float path by +0.04: hence
-  bounds well under the weakest seed, +0.15 sorted and 2.5 x the change rate (a policy that does
-  not learn keeps its random-push 0.14-0.22)."""
+  """`--preset tiny` end to end, its first 700 iterations (of 1,000; the suite's time): objects
+  sorted per episode and the change rate rise clearly between the first and the last three
+  chunks. Measured on the 2-core CPU with the preset's 2 updates per iteration, 4 seeds side by
+  side (`--n-seeds 4`, docs/runs/tiny-learner-cpu/updates2), at iteration 700: sorted +0.23 to
+  +1.06 (0.02-0.11 -> 0.30-1.16), change 0.16-0.22 -> 0.57-0.75 (3.0-4.1 x); completion is not
+  asserted (at 1,000 the weakest seed sorts 0.59 but completes no episode). With 1 update per
+  iteration (the preset before) the same seeds rose by only +0.11 to +0.83 in 1,000 iterations,
+  and seed 0 on another 2-core machine's float path by +0.04: hence bounds under the weakest
+  seed, +0.15 sorted and 2.5 x the change rate (a policy that does not learn keeps its
+  random-push 0.14-0.22)."""
   out = tmp_path / "tiny"
-  r = _cli(["--preset", "tiny", "--out-dir", str(out), "--quiet"])
+  r = _cli(["--preset", "tiny", "--iterations", "700", "--out-dir", str(out), "--quiet"])
   assert r.returncode == 0, r.stderr
   rows = [json.loads(line) for line in open(out / "metrics.jsonl")]
   first, last = rows[:3], rows[-3:]
