@@ -7,8 +7,8 @@
 #          one command: training stops by MINUTES (at most 6, so that the protocol evaluation with
 #          adaptation, ~2.5 minutes on an H100 for 64 x 64, fits the same 10-minute command)
 set -u
-out=${1:?usage: bench/gpu_results.sh OUT_DIR train|eval ...}
-part=${2:?usage: bench/gpu_results.sh OUT_DIR train|eval ...}
+out=${1:?usage: bench/gpu_results.sh OUT_DIR train|eval|train-eval ...}
+part=${2:?usage: bench/gpu_results.sh OUT_DIR train|eval|train-eval ...}
 shift 2
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1

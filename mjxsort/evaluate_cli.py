@@ -210,11 +210,11 @@ def _pictures(out, env, scene_list, records, traces, n_plot):
                             "chosen push start pixels (all scenes)")
   plots.save_orientation_histogram(os.path.join(out, "orientations.png"), orient, c.n_rotations)
   for i, r in enumerate(records[:n_plot]):
+    k = min(len(r["actions"]), traces["frames"].shape[1])
+    if k == 0:  # the scene was complete before the first push: no curve, no strip
+      continue
     plots.save_q_curve(os.path.join(out, f"q_values_{i:02d}.png"), r["predicted_q"], r["true_return"],
                        f"{r['scene']}: predicted vs true discounted return")
-    k = min(len(r["actions"]), traces["frames"].shape[1])
-    if k == 0:  # the scene was complete before the first push
-      continue
     plots.save_strip(os.path.join(out, f"strip_{i:02d}.png"), c, traces["frames"][i][:k].astype(np.float32),
                      r["actions"][:k])
 
