@@ -28,6 +28,15 @@ def load_seeds(run_dir: str) -> list[list[dict]]:
   return runs
 
 
+def _split_label(item: str) -> tuple[str, str, str]:
+  """LABEL=RUN_DIR where either side may hold "=" ("gamma=0.99=runs/a", "a=runs/lr=0.1"): the first
+  split whose right side is an existing directory, else the first "=" (the error then names it)."""
+  for i, ch in enumerate(item):
+    if ch == "=" and os.path.isdir(item[i + 1:]):
+      return item[:i], "=", item[i + 1:]
+  return item.partition("=")
+
+
 def main(argv=None):
   p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   p.add_argument("out", help="PNG file to write (not overwritten unless --force)")
@@ -40,7 +49,7 @@ def main(argv=None):
     p.error(f"{args.out} exists; pass --force to replace it")
   groups = {}
   for item in args.runs:
-    label, sep, run_dir = item.partition("=")
+    label, sep, run_dir = _split_label(item)
     if not sep or not label or not run_dir:
       p.error(f"expected LABEL=RUN_DIR, got {item!r}")
     try:

@@ -49,3 +49,12 @@ def test_compare_cli_errors_and_keeps_existing_files(tmp_path, capsys):
   with pytest.raises(SystemExit):
     compare.main([str(out), f"run={tmp_path / 'run'}"])
   assert "exists" in capsys.readouterr().err and out.read_bytes() == before
+
+
+def test_compare_cli_labels_and_run_dirs_may_hold_equals_signs(tmp_path):
+  _write_run(tmp_path / "lr=0.1", [{"iteration": 50, "mean_q": 1.0}])
+  _write_run(tmp_path / "plain", [{"iteration": 50, "mean_q": 2.0}])
+  assert compare._split_label(f"c=0={tmp_path / 'plain'}") == ("c=0", "=", str(tmp_path / "plain"))
+  assert compare._split_label(f"a={tmp_path / 'lr=0.1'}") == ("a", "=", str(tmp_path / "lr=0.1"))
+  compare.main([str(tmp_path / "cmp.png"), f"gamma=0.99={tmp_path / 'plain'}", f"a={tmp_path / 'lr=0.1'}"])
+  assert os.path.getsize(tmp_path / "cmp.png") > 1000
