@@ -257,12 +257,19 @@ def make_protocol(config: EnvConfig = EnvConfig(), seed: int = PROTOCOL_SEED, n_
 
 def main(argv=None):
   p = argparse.ArgumentParser(description="Write the thesis test protocol as a scene file.")
-  p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "data", "protocol.json"))
+  p.add_argument("--out", default=None, help="default: the shipped file of these counts (protocol.json "
+                 "for 3 + 3, protocol-2.json for 1 + 1); other counts need --out")
   p.add_argument("--seed", type=int, default=PROTOCOL_SEED)
   p.add_argument("--cubes", type=int, default=3, help="cubes per scene (1-3; the thesis: 3)")
   p.add_argument("--cuboids", type=int, default=3, help="cuboids per scene (1-3; the thesis: 3)")
   p.add_argument("--force", action="store_true", help="overwrite an existing file")
   args = p.parse_args(argv)
+  if args.out is None:
+    # never let a smaller protocol default onto the thesis' file
+    shipped = {(3, 3): SHIPPED["protocol"], (1, 1): SHIPPED["protocol-2"]}.get((args.cubes, args.cuboids))
+    if shipped is None:
+      p.error(f"--out is needed for {args.cubes} cubes and {args.cuboids} cuboids (no shipped file of these counts)")
+    args.out = os.path.join(os.path.dirname(__file__), "data", shipped)
   try:
     save_scenes(make_protocol(seed=args.seed, n_cubes=args.cubes, n_cuboids=args.cuboids), args.out,
                 force=args.force)

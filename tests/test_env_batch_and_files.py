@@ -221,3 +221,18 @@ def test_heuristic_retries_a_different_push_after_each_push_without_change():
   actions = [tuple(int(v) for v in act(state, jnp.int32(n))) for n in range(3)]
   assert len(set(actions)) == 3, actions
   assert actions[0][0] == 0, actions
+
+
+def test_protocol_cli_defaults_to_the_shipped_file_of_its_counts():
+  # 1 + 1 defaults to protocol-2.json (present, so refused without --force), never protocol.json
+  thesis_file = os.path.join(ROOT, "mjxsort", "data", "protocol.json")
+  with open(thesis_file, "rb") as f:
+    thesis = f.read()
+  r = subprocess.run([sys.executable, "-m", "mjxsort.scenes", "--cubes", "1", "--cuboids", "1"], cwd=ROOT,
+                     capture_output=True, text=True)
+  assert r.returncode != 0 and "protocol-2.json" in r.stderr
+  r = subprocess.run([sys.executable, "-m", "mjxsort.scenes", "--cubes", "2"], cwd=ROOT, capture_output=True,
+                     text=True)
+  assert r.returncode != 0 and "--out is needed" in r.stderr
+  with open(thesis_file, "rb") as f:
+    assert f.read() == thesis
