@@ -1,9 +1,13 @@
-"""XLA's own cost estimate of one Double-DQN update (FLOPs and bytes accessed of the compiled
-program) and the time floors they imply on a card's peaks. Compiles only; runs on any backend (the
-bytes depend on the backend's fusion decisions, the FLOPs do not).
+"""XLA's own cost estimate of one Double-DQN update, or of greedy acting for many scenes (FLOPs
+and bytes accessed of the compiled program), and the time floors they imply on a card's peaks.
+Compiles only; runs on any backend (the bytes depend on the backend's fusion decisions, the FLOPs
+do not).
 
   python bench/learner_cost.py [--batch 15] [--dtype bfloat16] [--size 224] [--seeds 1]
-      [--peak-tflops 989] [--peak-tbps 3.35]     (H100 SXM: dense bf16 989 TFLOP/s, HBM3 3.35 TB/s)
+      [--act SCENES] [--peak-tflops 989] [--peak-tbps 3.35]
+      (H100 SXM: dense bf16 989 TFLOP/s, HBM3 3.35 TB/s)
+  --act SCENES: the acting program instead (Q + mask forward on every rotation, UCB, argmax), as
+  bench/learner_speed.py times it.
 """
 
 import argparse
@@ -11,6 +15,8 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import re  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -21,15 +27,38 @@ from mjxsort.networks import NetConfig  # noqa: E402
 from mjxsort.replay import Batch  # noqa: E402
 
 
+_CONV_TYPES = re.compile(r"stablehlo\.convolution.*: \((tensor<[^>]+>), (tensor<[^>]+>)\) -> (tensor<[^>]+>)")
+_ITEM_BYTES = {"bf16": 2, "f16": 2, "f32": 4, "f64": 8}
+
+
+def _tensor_bytes(tensor_type: str) -> int:
+  *dims, dtype = tensor_type[len("tensor<"):-1].split("x")
+  count = 1
+  for d in dims:
+    count *= int(d)
+  return count * _ITEM_BYTES[dtype]
+
+
+def conv_io_bytes(stablehlo_text: str) -> tuple[int, int]:
+  """(convolutions, bytes their operands and results take) in the program as written. Each
+  convolution is its own kernel on a GPU (cuDNN reads its input and filter from memory and writes
+  its output), so this is a lower bound on the memory traffic whatever XLA fuses around them."""
+  convs = [m.groups() for m in map(_CONV_TYPES.search, stablehlo_text.splitlines()) if m]
+  return len(convs), sum(_tensor_bytes(t) for conv in convs for t in conv)
+
+
 def main():
   p = argparse.ArgumentParser()
   p.add_argument("--batch", type=int, default=15)
   p.add_argument("--dtype", default="bfloat16")
   p.add_argument("--size", type=int, default=224)
   p.add_argument("--seeds", type=int, default=1, help="learners vmapped side by side (train.py --n-seeds)")
+  p.add_argument("--act", type=int, default=0, help="scenes for the acting program (0: the update)")
   p.add_argument("--peak-tflops", type=float, default=989.0)
   p.add_argument("--peak-tbps", type=float, default=3.35)
   args = p.parse_args()
+  if args.act and args.seeds > 1:
+    p.error("--act measures one learner's acting program; leave --seeds at 1")
   b, n = args.batch, args.size
   agent = Agent(AgentConfig(), NetConfig(compute_dtype=args.dtype), 8)
   learner = jax.eval_shape(lambda: agent.init(jax.random.PRNGKey(0), n))
@@ -43,13 +72,26 @@ def main():
     stacked = lambda x: jax.ShapeDtypeStruct((args.seeds,) + x.shape, x.dtype)
     learner, batch = jax.tree.map(stacked, (learner, batch))
     update = jax.vmap(update)
-  cost = jax.jit(update).lower(learner, batch).compile().cost_analysis()
+  if args.act:
+    from mjxsort.exploration import ucb_action
+    obs = f32(args.act, n, n)
+    program = jax.jit(lambda l, o: jax.vmap(ucb_action, (0, None, None, None))(
+        agent.masked_q_maps(l, o), jnp.ones(8), 10, 1.0)).lower(learner, obs)
+  else:
+    program = jax.jit(update).lower(learner, batch)
+  text = program.as_text()
+  if "stablehlo.while" in text:
+    raise SystemExit("the program holds a loop: its static convolution count would undercount")
+  n_convs, io_bytes = conv_io_bytes(text)
+  cost = program.compile().cost_analysis()
   cost = cost[0] if isinstance(cost, (list, tuple)) else cost
   flops, moved = float(cost.get("flops", 0.0)), float(cost.get("bytes accessed", 0.0))
-  emit(bench="learner_cost", dtype=args.dtype, batch=b, size=n, seeds=args.seeds, backend=jax.default_backend(),
+  emit(bench="act_cost" if args.act else "learner_cost", dtype=args.dtype, batch=args.act or b, size=n, seeds=args.seeds, backend=jax.default_backend(),
        gflop=flops / 1e9, gbytes_accessed=moved / 1e9,
        flop_floor_ms=flops / (args.peak_tflops * 1e12) * 1e3,
        memory_floor_ms=moved / (args.peak_tbps * 1e12) * 1e3,
+       convolutions=n_convs, conv_io_gbytes=io_bytes / 1e9,
+       conv_io_floor_ms=io_bytes / (args.peak_tbps * 1e12) * 1e3,
        peaks=f"{args.peak_tflops} TFLOP/s, {args.peak_tbps} TB/s")
 
 

@@ -1,4 +1,5 @@
-"""The README's set-up commands and CI stay in step; the bench tools' attribution of a profile."""
+"""The README's set-up commands and CI stay in step; the bench tools' attribution of a profile and
+their count of convolution traffic."""
 
 import os
 import re
@@ -50,3 +51,28 @@ def test_profile_scopes_name_the_parts_of_a_compiled_program():
   assert set(scopes) <= set(re.findall(r"%([\w.\-]+) = ", hlo))  # the keys are instruction names
   times = profile_summary.scope_times({name: 1.0 for name in scopes} | {"not_in_program": 2.0}, scopes)
   assert times["other"] >= 2.0 and sum(times.values()) == len(scopes) + 2.0
+
+
+def test_conv_io_bytes_counts_each_convolution_and_its_operands():
+  """bench/learner_cost.py's memory floor: input, filter and output bytes of every convolution,
+  forward and the two backward ones, against sizes computed by hand."""
+  import sys
+
+  import jax
+  import jax.numpy as jnp
+  sys.path.insert(0, os.path.join(ROOT, "bench"))
+  import learner_cost
+
+  def conv(x, w):  # NHWC, HWIO, "SAME" 3 x 3: (2, 8, 8, 3) * (3, 3, 3, 5) -> (2, 8, 8, 5)
+    return jax.lax.conv_general_dilated(x, w, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))
+
+  x, w = jnp.ones((2, 8, 8, 3), jnp.bfloat16), jnp.ones((3, 3, 3, 5), jnp.bfloat16)
+  forward = jax.jit(conv).lower(x, w).as_text()
+  assert learner_cost.conv_io_bytes(forward) == (1, 2 * (2 * 8 * 8 * 3 + 3 * 3 * 3 * 5 + 2 * 8 * 8 * 5))
+  both_grads = jax.jit(jax.value_and_grad(lambda x, w: conv(x, w).astype(jnp.float32).sum(), (0, 1)))
+  both_grads = both_grads.lower(x, w).as_text()
+  n_convs, moved = learner_cost.conv_io_bytes(both_grads)
+  # forward + input gradient + filter gradient: each reads two of (x, w, dy) and writes the third
+  # (padding may add a few bytes to an operand's shape, never take any away)
+  hand = 2 * 3 * (2 * 8 * 8 * 3 + 3 * 3 * 3 * 5 + 2 * 8 * 8 * 5)
+  assert n_convs == 3 and hand <= moved <= 1.5 * hand, (n_convs, moved, hand)
