@@ -47,6 +47,13 @@ def conv_io_bytes(stablehlo_text: str) -> tuple[int, int]:
   return len(convs), sum(_tensor_bytes(t) for conv in convs for t in conv)
 
 
+def distinct_convolutions(stablehlo_text: str) -> int:
+  """Convolutions that differ in shapes, dtypes or window: XLA's GPU autotuner times candidate
+  kernels once per distinct one in a compilation, so this counts its work."""
+  ops = re.findall(r"stablehlo\.convolution\(%[^,]+, %[^)]+\)(.*)", stablehlo_text)
+  return len(set(ops))
+
+
 def main():
   p = argparse.ArgumentParser()
   p.add_argument("--batch", type=int, default=15)
@@ -90,7 +97,7 @@ def main():
        gflop=flops / 1e9, gbytes_accessed=moved / 1e9,
        flop_floor_ms=flops / (args.peak_tflops * 1e12) * 1e3,
        memory_floor_ms=moved / (args.peak_tbps * 1e12) * 1e3,
-       convolutions=n_convs, conv_io_gbytes=io_bytes / 1e9,
+       convolutions=n_convs, distinct_convolutions=distinct_convolutions(text), conv_io_gbytes=io_bytes / 1e9,
        conv_io_floor_ms=io_bytes / (args.peak_tbps * 1e12) * 1e3,
        peaks=f"{args.peak_tflops} TFLOP/s, {args.peak_tbps} TB/s")
 

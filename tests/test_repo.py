@@ -55,7 +55,8 @@ def test_profile_scopes_name_the_parts_of_a_compiled_program():
 
 def test_conv_io_bytes_counts_each_convolution_and_its_operands():
   """bench/learner_cost.py's memory floor: input, filter and output bytes of every convolution,
-  forward and the two backward ones, against sizes computed by hand."""
+  forward and the two backward ones, against sizes computed by hand; and its count of distinct
+  convolutions (the autotuner's work)."""
   import sys
 
   import jax
@@ -76,3 +77,6 @@ def test_conv_io_bytes_counts_each_convolution_and_its_operands():
   # (padding may add a few bytes to an operand's shape, never take any away)
   hand = 2 * 3 * (2 * 8 * 8 * 3 + 3 * 3 * 3 * 5 + 2 * 8 * 8 * 5)
   assert n_convs == 3 and hand <= moved <= 1.5 * hand, (n_convs, moved, hand)
+  assert learner_cost.distinct_convolutions(both_grads) == 3
+  twice = jax.jit(lambda x, w: conv(x, w) + conv(2 * x, w)).lower(x, w).as_text()
+  assert learner_cost.conv_io_bytes(twice)[0] == 2 and learner_cost.distinct_convolutions(twice) == 1
