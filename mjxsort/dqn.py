@@ -135,6 +135,18 @@ def td_loss(config: AgentConfig, prediction, target):
   return (prediction - target) ** 2  # as PyTorch's MSELoss
 
 
+def q_optimizer(config: AgentConfig, learning_rate: float) -> optax.GradientTransformation:
+  """The thesis' Q-net optimiser: global-norm clip, weight decay, SGD with momentum."""
+  return optax.chain(optax.clip_by_global_norm(config.grad_clip),
+                     optax.add_decayed_weights(config.weight_decay),
+                     optax.sgd(learning_rate, momentum=config.momentum))
+
+
+def mask_optimizer(learning_rate: float) -> optax.GradientTransformation:
+  """The mask net's optimiser (Adam, after Ewerton et al., as in the thesis)."""
+  return optax.adam(learning_rate)
+
+
 class Agent:
   """The Q-net and mask net with their optimisers; all methods are pure and jittable."""
 
@@ -144,10 +156,8 @@ class Agent:
     self.mask_threshold = mask_threshold
     self.q_net = networks.make_q_net(net, n_rotations)
     self.mask_net = networks.make_mask_net(net, n_rotations)
-    self.q_tx = optax.chain(optax.clip_by_global_norm(agent.grad_clip),
-                            optax.add_decayed_weights(agent.weight_decay),
-                            optax.sgd(agent.learning_rate, momentum=agent.momentum))
-    self.mask_tx = optax.adam(agent.mask_learning_rate)
+    self.q_tx = q_optimizer(agent, agent.learning_rate)
+    self.mask_tx = mask_optimizer(agent.mask_learning_rate)
 
   def init(self, key, map_size: int) -> Learner:
     kq, km = jax.random.split(key)

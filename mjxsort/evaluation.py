@@ -1,10 +1,9 @@
 """Batched evaluation on a scene set with the thesis' test protocol and metrics.
 
 Every scene runs in parallel (vmap) under the training episode rules, with greedy masked actions,
-no exploration. Test-time adaptation (thesis / VPG): after every push, one SGD step on that push
-for a per-scene copy of the weights (vmapped), which starts from the checkpoint for every scene:
-the Q-net towards r + gamma (1 - terminal) max masked Q(s') of the scene's own weights (the
-checkpoint has no target net to spare), the mask net towards the push's change flag.
+no exploration. Test-time adaptation (thesis / VPG, `mjxsort.adaptation`): after every push, one
+gradient step on that push for a per-scene copy of the weights (vmapped), which starts from the
+checkpoint for every scene.
 """
 
 from __future__ import annotations
@@ -13,6 +12,7 @@ import dataclasses
 import functools
 import json
 import os
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +20,8 @@ import numpy as np
 import optax
 
 from mjxsort import checkpoint, policies, scenes as sc, sharding
-from mjxsort.dqn import Agent, pick, td_loss
+from mjxsort.adaptation import ADAPT_OPTIMIZERS, Adapter
+from mjxsort.dqn import Agent
 from mjxsort.env.config import EnvConfig
 from mjxsort.env.sorting_env import BinSortEnv
 from mjxsort.exploration import ucb_action
@@ -36,6 +37,10 @@ class EvalConfig:
   """One gradient step on every executed push, on a per-scene copy of the weights."""
   adapt_learning_rate: float = 1e-4
   """Learning rate of the test-time step (thesis: 1e-4)."""
+  adapt_optimizer: Literal["training", "sgd"] = "training"
+  """Optimisers of the test-time step. training: the thesis' training optimisers at that learning
+  rate (Q-net SGD with momentum, weight decay and clip; mask net Adam), their state kept through
+  the episode; sgd: plain SGD steps without state (before 2026-12-17)."""
   seed: int = 0
   """Seed (random policy, tie-breaking)."""
   strip_frames: int = 12
@@ -46,6 +51,9 @@ class EvalConfig:
   def __post_init__(self):
     if self.adapt_learning_rate <= 0:
       raise ValueError("EvalConfig.adapt_learning_rate must be positive")
+    if self.adapt_optimizer not in ADAPT_OPTIMIZERS:
+      raise ValueError(f"EvalConfig.adapt_optimizer must be one of {ADAPT_OPTIMIZERS}, "
+                       f"got {self.adapt_optimizer!r}")
     if self.n_devices < 0:
       raise ValueError(f"EvalConfig.n_devices must be >= 0, got {self.n_devices}")
 
@@ -112,7 +120,8 @@ def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, r
   gamma = run.agent.gamma if run is not None else 0.99
   if kind == "checkpoint":
     agent = Agent(run.agent, run.net, c.n_rotations, run.explore.mask_threshold)
-    tx = optax.sgd(eval_config.adapt_learning_rate)
+    adapter = Adapter(agent, eval_config.adapt_learning_rate, eval_config.adapt_optimizer, gamma)
+  adapting = kind == "checkpoint" and eval_config.adapt
   k_frames = eval_config.strip_frames
 
   def choose(params, state, key):
@@ -128,45 +137,31 @@ def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, r
     a = ucb_action(q, jnp.ones(c.n_rotations), 1, 0.0)
     return a, q[a[1], a[2], a[0]]
 
-  def adapt(params, state, action, nxt):
-    qp, mp = params
-    obs, next_obs = state.obs[None], nxt.obs[None]
-    q_next = agent.q_net.apply(qp, next_obs)[0]
-    if run.agent.use_mask:
-      q_next = apply_mask(q_next, agent.mask_net.apply(mp, next_obs)[0], run.explore.mask_threshold)
-    y = nxt.reward + gamma * (1.0 - nxt.terminal) * jnp.max(q_next)
-    y = jax.lax.stop_gradient(y)
-    gq = jax.grad(lambda p: td_loss(run.agent, pick(agent.q_net.apply(p, obs), action[None])[0], y))(qp)
-    qp = optax.apply_updates(qp, tx.update(gq, tx.init(qp))[0])
-    if run.agent.use_mask:
-      target = nxt.metrics["changed"].astype(jnp.float32)
-      gm = jax.grad(lambda p: optax.sigmoid_binary_cross_entropy(
-          pick(agent.mask_net.apply(p, obs), action[None])[0], target))(mp)
-      mp = optax.apply_updates(mp, tx.update(gm, tx.init(mp))[0])
-    return qp, mp
-
   def one_scene(spec, scene_id, params):
     key = jax.random.fold_in(jax.random.PRNGKey(eval_config.seed), scene_id)
     state = env.reset_to(spec)
     frames = jnp.zeros((k_frames,) + state.obs.shape, jnp.float16)
 
     def body(carry, t):
-      state, params, frames, key = carry
+      state, params, opt_state, frames, key = carry
       key, k = jax.random.split(key)
       done = state.terminal | state.truncated
       action, q_pred = choose(params, state, k)
       nxt = env.step(state, action)
-      if kind == "checkpoint" and eval_config.adapt:
-        new_params = adapt(params, state, action, nxt)
-        params = jax.tree.map(lambda a, b: jnp.where(done, a, b), params, new_params)
+      if adapting:
+        new = adapter.step(params, opt_state, state.obs, action, nxt.obs, nxt.reward, nxt.terminal,
+                           nxt.metrics["changed"])
+        params, opt_state = jax.tree.map(lambda a, b: jnp.where(done, a, b), (params, opt_state), new)
       frames = jnp.where(done | (t >= k_frames), frames,
                          frames.at[jnp.minimum(t, k_frames - 1)].set(state.obs.astype(jnp.float16)))
       out = dict(valid=~done, action=action, reward=jnp.where(done, 0.0, nxt.reward), q=q_pred,
                  changed=nxt.metrics["changed"] & ~done, qpos=state.data.qpos)
       state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state, nxt)
-      return (state, params, frames, key), out
+      return (state, params, opt_state, frames, key), out
 
-    (final, adapted, frames, _), trace = jax.lax.scan(body, (state, params, frames, key), jnp.arange(steps))
+    opt_state = adapter.init(params) if adapting else ()
+    (final, adapted, _, frames, _), trace = jax.lax.scan(
+        body, (state, params, opt_state, frames, key), jnp.arange(steps))
     # how far test-time adaptation moved this scene's copy of the weights
     delta = optax.global_norm(jax.tree.map(lambda a, b: a - b, adapted, params)) if kind == "checkpoint" else 0.0
     return dict(trace, terminal=final.terminal, truncated=final.truncated, sorted=final.sorted_count,

@@ -284,3 +284,60 @@ def test_shipped_checkpoint_loads_and_gives_q_maps():
   assert np.isfinite(q_maps).all() and np.isfinite(logits).all()
   open_share = np.mean(1 / (1 + np.exp(-logits)) >= run.explore.mask_threshold)
   assert 0.0 < open_share < 0.5, open_share
+
+
+def _adapter_setup(optimizer, **agent_overrides):
+  from mjxsort.adaptation import Adapter
+  from mjxsort.dqn import Agent, AgentConfig
+  from mjxsort.networks import tiny_net_config
+  agent = Agent(AgentConfig(**agent_overrides), tiny_net_config(), 4)
+  params = (lambda l: (l.q_params, l.mask_params))(agent.init(jax.random.PRNGKey(0), 16))
+  obs = jax.random.uniform(jax.random.PRNGKey(1), (16, 16), maxval=0.04)
+  adapter = Adapter(agent, 1e-4, optimizer, 0.99)
+  # a push that changed nothing: the same map after it, -0.5
+  push = (obs, np.array([1, 8, 8], np.int32), obs, np.float32(-0.5), np.bool_(False), np.bool_(False))
+  return adapter, params, push
+
+
+def _delta(a, b):
+  return jax.tree.map(lambda x, y: np.asarray(x, np.float64) - np.asarray(y, np.float64), a, b)
+
+
+def test_adaptation_keeps_the_thesis_optimizers_state_through_the_episode():
+  """The thesis' test-time step uses its training optimisers: Q-net SGD with momentum 0.9 whose
+  state lives through the episode, so the second step on a repeated push moves the weights by
+  the plain SGD step plus 0.9 x the first step (weight decay off, clip out of reach, so that the
+  formula is exact); the mask net's Adam moves a weight by lr |g| / (|g| + eps) on its first step
+  (m / sqrt(v) = sign(g) after bias correction): the learning rate, whatever the gradient's size."""
+  kw = dict(weight_decay=0.0, grad_clip=1e9)
+  momentum, sgd = _adapter_setup("training", **kw), _adapter_setup("sgd", **kw)
+  (adapter, p0, push), (plain, _, _) = momentum, sgd
+  p1, s1 = adapter.step(p0, adapter.init(p0), *push)
+  p1_plain, s1_plain = plain.step(p0, plain.init(p0), *push)
+  q1, q1_plain = _delta(p1[0], p0[0]), _delta(p1_plain[0], p0[0])
+  for a, b in zip(jax.tree.leaves(q1), jax.tree.leaves(q1_plain)):  # first step: plain SGD
+    np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-10)
+  # second step from the same weights, on the same push: plain SGD step + momentum x first step
+  p2, _ = adapter.step(p1, s1, *push)
+  p2_plain, _ = plain.step(p1, plain.init(p1), *push)
+  q2, q2_plain = _delta(p2[0], p1[0]), _delta(p2_plain[0], p1[0])
+  flat = lambda tree: np.concatenate([x.ravel() for x in jax.tree.leaves(tree)])
+  q1, q2, q2_plain = flat(q1), flat(q2), flat(q2_plain)
+  # over all weights at once: the deltas are float32 weights' differences, rounded to ~1e-7 each
+  residual = np.linalg.norm(q2 - (q2_plain + 0.9 * q1))
+  assert residual < 0.02 * np.linalg.norm(0.9 * q1), (residual, np.linalg.norm(q1))
+  assert np.linalg.norm(q2 - q2_plain) > 0.5 * np.linalg.norm(q2_plain)  # momentum is no detail
+  # the mask net's first Adam step: |delta| = learning rate wherever the gradient is non-zero
+  mask_step = np.concatenate([np.abs(x).ravel() for x in jax.tree.leaves(_delta(p1[1], p0[1]))])
+  moving = mask_step > 1e-7
+  assert moving.mean() > 0.5
+  # lr |g| / (|g| + 1e-8): the learning rate, a little less where the gradient is near Adam's eps
+  assert mask_step.max() <= 1e-4 * 1.001
+  assert np.median(mask_step[moving]) == pytest.approx(1e-4, rel=0.01)
+  plain_mask = np.concatenate([np.abs(x).ravel() for x in jax.tree.leaves(_delta(p1_plain[1], p0[1]))])
+  assert plain_mask.max() > 1e-4 * 1.001  # plain SGD (lr |g|) fails the bound above: it can fail
+
+
+def test_adaptation_optimizer_is_checked():
+  with pytest.raises(ValueError, match="adapt_optimizer"):
+    EvalConfig(adapt_optimizer="adam")
