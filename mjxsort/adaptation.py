@@ -2,13 +2,15 @@
 that push, on a per-scene copy of the weights that starts from the checkpoint at every episode.
 
 The Q-net steps towards r + gamma (1 - terminal) max masked Q(s') of the scene's own weights (the
-checkpoint has no target net to spare), the mask net towards the push's change flag. The thesis
-takes these steps with its training optimisers at the test learning rate (1e-4 against 1e-3 in
-training): SGD with momentum 0.9, weight decay and gradient clip for the Q-net, Adam for the mask
-net, their states living through the episode like the weights. So a push repeated without change
-is pushed down harder each time (momentum), and Adam moves each mask weight by about the
-learning rate whatever the size of its gradient. Optimiser "sgd" takes plain SGD steps without
-state instead (this package's adaptation before 2026-12-17).
+checkpoint has no target net to spare), the mask net towards the push's change flag. VPG, which
+the thesis follows, takes the test step with its training optimiser at a tenth of the training
+rate; the thesis' test rate is 1e-4 against 1e-3. Optimiser "training" (the default) does the
+same: SGD with momentum 0.9, weight decay and gradient clip for the Q-net, and for the mask net
+its training optimiser, Adam (the thesis names none for the mask net's test step), their states
+living through the episode like the weights. So a push repeated without change is pushed down
+harder each time (momentum), and Adam moves each mask weight by about the learning rate whatever
+the size of its gradient. "sgd" takes plain SGD steps without state (this package's adaptation
+before 2026-12-17).
 """
 
 from __future__ import annotations

@@ -185,7 +185,10 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
   with open(os.path.join(out, "results.json"), "w") as f:
     json.dump(results, f, indent=1)
   with open(os.path.join(out, "results.md"), "w") as f:
-    adapt = f", adapt={eval_config.adapt}" if run else ""  # adaptation applies to checkpoints only
+    adapt = ""  # adaptation applies to checkpoints only
+    if run:
+      adapt = (f", adapt: {eval_config.adapt_optimizer} step of {eval_config.adapt_learning_rate:g}"
+               if eval_config.adapt else ", adapt=False")
     f.write(f"# Evaluation of {policy} on {args.scenes} ({len(records)} scenes{adapt})\n\n{table}\n")
   with open(os.path.join(out, "traces.json"), "w") as f:
     json.dump(records, f)

@@ -313,7 +313,7 @@ def test_adaptation_keeps_the_thesis_optimizers_state_through_the_episode():
   momentum, sgd = _adapter_setup("training", **kw), _adapter_setup("sgd", **kw)
   (adapter, p0, push), (plain, _, _) = momentum, sgd
   p1, s1 = adapter.step(p0, adapter.init(p0), *push)
-  p1_plain, s1_plain = plain.step(p0, plain.init(p0), *push)
+  p1_plain, _ = plain.step(p0, plain.init(p0), *push)
   q1, q1_plain = _delta(p1[0], p0[0]), _delta(p1_plain[0], p0[0])
   for a, b in zip(jax.tree.leaves(q1), jax.tree.leaves(q1_plain)):  # first step: plain SGD
     np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-10)
