@@ -93,7 +93,8 @@ def load_run(policy_dir: str):
 def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run: RunConfig | None = None,
                  q_params=None, mask_params=None, scene_ids=None):
   """Runs every scene to its end. kind: "checkpoint", "heuristic" or "random". Returns numpy
-  traces with a leading scene axis and a time axis of max_episode_steps. A scene's random stream
+  traces with a leading scene axis and a time axis of max_episode_steps (entries after a scene's
+  end: valid False). A scene's random stream
   depends only on its id (default: its index), so a scene gives the same result in any batch."""
   n_scenes = specs.pos.shape[0]
   ids = jnp.arange(n_scenes) if scene_ids is None else jnp.asarray(scene_ids)
@@ -141,27 +142,38 @@ def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, r
     key = jax.random.fold_in(jax.random.PRNGKey(eval_config.seed), scene_id)
     state = env.reset_to(spec)
     frames = jnp.zeros((k_frames,) + state.obs.shape, jnp.float16)
+    # the trace of the whole step limit, written step by step; after a scene's end it keeps these
+    # "no push" entries (qpos: the final state's, filled in below)
+    trace = dict(valid=jnp.zeros(steps, bool), action=jnp.zeros((steps, 3), jnp.int32),
+                 reward=jnp.zeros(steps), q=jnp.zeros(steps), changed=jnp.zeros(steps, bool),
+                 qpos=jnp.zeros((steps,) + state.data.qpos.shape, state.data.qpos.dtype))
 
-    def body(carry, t):
-      state, params, opt_state, frames, key = carry
+    # a while loop, not a scan over the step limit: under vmap it runs until the last scene of the
+    # batch has ended (most end long before the limit), the ended scenes' carries left unchanged
+    def running(carry):
+      state, t = carry[0], carry[-1]
+      return ~(state.terminal | state.truncated) & (t < steps)
+
+    def body(carry):
+      state, params, opt_state, frames, key, trace, t = carry
       key, k = jax.random.split(key)
-      done = state.terminal | state.truncated
       action, q_pred = choose(params, state, k)
       nxt = env.step(state, action)
       if adapting:
-        new = adapter.step(params, opt_state, state.obs, action, nxt.obs, nxt.reward, nxt.terminal,
-                           nxt.metrics["changed"])
-        params, opt_state = jax.tree.map(lambda a, b: jnp.where(done, a, b), (params, opt_state), new)
-      frames = jnp.where(done | (t >= k_frames), frames,
+        params, opt_state = adapter.step(params, opt_state, state.obs, action, nxt.obs, nxt.reward,
+                                         nxt.terminal, nxt.metrics["changed"])
+      frames = jnp.where(t >= k_frames, frames,
                          frames.at[jnp.minimum(t, k_frames - 1)].set(state.obs.astype(jnp.float16)))
-      out = dict(valid=~done, action=action, reward=jnp.where(done, 0.0, nxt.reward), q=q_pred,
-                 changed=nxt.metrics["changed"] & ~done, qpos=state.data.qpos)
-      state = jax.tree.map(lambda a, b: jnp.where(done, a, b), state, nxt)
-      return (state, params, opt_state, frames, key), out
+      now = dict(valid=True, action=action.astype(jnp.int32), reward=nxt.reward, q=q_pred,
+                 changed=nxt.metrics["changed"], qpos=state.data.qpos)
+      trace = jax.tree.map(lambda buf, x: buf.at[t].set(x), trace, now)
+      return nxt, params, opt_state, frames, key, trace, t + 1
 
     opt_state = adapter.init(params) if adapting else ()
-    (final, adapted, _, frames, _), trace = jax.lax.scan(
-        body, (state, params, opt_state, frames, key), jnp.arange(steps))
+    final, adapted, _, frames, _, trace, t_end = jax.lax.while_loop(
+        running, body, (state, params, opt_state, frames, key, trace, jnp.int32(0)))
+    ended = jnp.arange(steps) >= t_end
+    trace["qpos"] = jnp.where(ended[:, None], final.data.qpos, trace["qpos"])
     # how far test-time adaptation moved this scene's copy of the weights
     delta = optax.global_norm(jax.tree.map(lambda a, b: a - b, adapted, params)) if kind == "checkpoint" else 0.0
     return dict(trace, terminal=final.terminal, truncated=final.truncated, sorted=final.sorted_count,

@@ -186,6 +186,13 @@ def test_batch_gives_same_results_as_one_by_one(tmp_path):
       np.testing.assert_array_equal(one["action"][0][:first], batch["action"][i][:first])
     np.testing.assert_array_equal(one["action"][0][0], batch["action"][i][0])
   assert flipped < 3, flipped  # not every scene
+  # every scene's trace spans the step limit: its pushes (the env's own count), then nothing
+  limit = ev.max_episode_steps(env.config, env.config.n_objects)
+  assert batch["valid"].shape == (3, limit) and batch["qpos"].shape[:2] == (3, limit)
+  for i in range(3):
+    pushes = int(batch["steps"][i])
+    np.testing.assert_array_equal(batch["valid"][i], np.arange(limit) < pushes)
+    assert not batch["reward"][i][pushes:].any() and not batch["changed"][i][pushes:].any()
 
 
 def test_evaluate_errors(tmp_path, tiny_checkpoint):
