@@ -94,8 +94,8 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
                  q_params=None, mask_params=None, scene_ids=None):
   """Runs every scene to its end. kind: "checkpoint", "heuristic" or "random". Returns numpy
   traces with a leading scene axis and a time axis of max_episode_steps (entries after a scene's
-  end: valid False). A scene's random stream
-  depends only on its id (default: its index), so a scene gives the same result in any batch."""
+  end: valid False). A scene's random stream depends only on its id (default: its index), so a
+  scene gives the same result in any batch."""
   n_scenes = specs.pos.shape[0]
   ids = jnp.arange(n_scenes) if scene_ids is None else jnp.asarray(scene_ids)
   n_dev = sharding.check_visible(eval_config.n_devices)
