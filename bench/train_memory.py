@@ -13,6 +13,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import jax  # noqa: E402
+import numpy as np  # noqa: E402
 
 from common import emit  # noqa: E402
 from mjxsort import presets, sharding  # noqa: E402
@@ -31,7 +32,7 @@ def main():
     _, _, init, run_chunk = make_train(config, mesh)
     state = jax.eval_shape(init, jax.random.PRNGKey(0))
     t0 = time.time()
-    m = jax.jit(run_chunk, static_argnums=1).lower(state, args.chunk).compile().memory_analysis()
+    m = jax.jit(run_chunk).lower(state, np.int32(args.chunk)).compile().memory_analysis()
     gib = 2 ** 30
     emit(bench="train_memory", preset=args.preset, update_splits=splits, chunk=args.chunk,
          compile_s=round(time.time() - t0, 1), temp_gib=round(m.temp_size_in_bytes / gib, 2),

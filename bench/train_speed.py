@@ -16,6 +16,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import jax  # noqa: E402
 
 import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 
 import profile_summary  # noqa: E402
 from common import emit, timed  # noqa: E402
@@ -48,13 +49,15 @@ def main():
     env, agent, init, run_chunk = make_train(config)
     state = jax.jit(init)(jax.random.PRNGKey(0))
     t0 = time.perf_counter()
-    chunk = jax.jit(run_chunk, static_argnums=1, donate_argnums=0).lower(state, args.chunk).compile()
+    # train.py's program: the chunk length is an argument
+    length = np.int32(args.chunk)
+    chunk = jax.jit(run_chunk, donate_argnums=0).lower(state, length).compile()
     compile_s = time.perf_counter() - t0
     # the first chunk fills the replay past one batch, so that every timed iteration updates
-    state, m = chunk(state)
+    state, m = chunk(state, length)
     jax.block_until_ready(m)
     t0 = time.perf_counter()
-    state, m = chunk(state)
+    state, m = chunk(state, length)
     jax.block_until_ready(m)
     per_chunk = time.perf_counter() - t0
     per_it = per_chunk / args.chunk
@@ -64,7 +67,7 @@ def main():
     if args.profile:
       trace_dir = os.path.join(args.profile, f"envs{n_envs}")
       with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
-        state, m = chunk(state)
+        state, m = chunk(state, length)
         jax.block_until_ready(m)
       profile_summary.emit_summary(trace_dir, steps=args.chunk, top=15, hlo_text=chunk.as_text(),
                                    scopes=PROFILE_SCOPES, n_envs=n_envs)  # a step = an iteration

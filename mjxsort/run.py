@@ -81,10 +81,12 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
   template = jax.eval_shape(init, key)
   shardings = state_shardings(mesh, template)
   dirs = checkpoint.seed_dirs(run_dir, tc.seed, n_seeds)
-  jitted = jax.jit(run_chunk, static_argnums=1, donate_argnums=0,
-                   out_shardings=(shardings, sharding.replicated(mesh)))
-  executables, compile_times = {}, {}  # per chunk length: compiled ahead, so its time is reported
-  pending = {}  # per chunk length: (start time, future) of a compilation started early
+  # the chunk length is an argument: one program for the whole run, compiled ahead so that its
+  # time is reported apart
+  jitted = jax.jit(run_chunk, donate_argnums=0, out_shardings=(shardings, sharding.replicated(mesh)))
+  length_arg = jax.ShapeDtypeStruct((), np.int32)
+  compiled = {}  # "chunk": the executable, once compiled
+  pending = None  # (start time, future) of the compilation started early
   compiler = concurrent.futures.ThreadPoolExecutor(1)
   if resume:
     try:
@@ -103,12 +105,11 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
       _write_config(d, dataclasses.replace(
           config, train=dataclasses.replace(tc, seed=tc.seed + i, n_seeds=1)))
     if not config.agent.mask_snapshot:  # (its loading may still fail and return: no compile left running)
-      # the first chunk's program compiles in a thread (XLA releases the GIL) while the initial
-      # state's own program compiles and runs: it needs only the state's shapes and shardings
-      first = min(tc.chunk_iterations, tc.iterations)
+      # the chunk's program compiles in a thread (XLA releases the GIL) while the initial state's
+      # own program compiles and runs: it needs only the state's shapes and shardings
       abstract = jax.tree.map(lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s, weak_type=x.weak_type),
                               template, shardings)
-      pending[first] = (time.time(), compiler.submit(jitted.lower(abstract, first).compile))
+      pending = (time.time(), compiler.submit(jitted.lower(abstract, length_arg).compile))
     state = jax.jit(init, out_shardings=shardings)(key)
     if config.agent.mask_snapshot:
       try:
@@ -123,43 +124,37 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
                                         mask_opt=jax.tree.map(mask, learner.mask_opt))
       state = jax.device_put(state.replace(learner=learner), shardings)
 
-  def compiled_chunk(length, state):
-    if length not in executables:
-      if length in pending:
-        t0, future = pending.pop(length)
-        executables[length] = future.result()
-      else:
-        t0 = time.time()
-        executables[length] = jitted.lower(state, length).compile()
-      compile_times[length] = time.time() - t0
-      print(f"compiled the {length}-iteration training chunk in {compile_times[length]:.1f} s",
-            file=sys.stderr)
-      device_memory.check_fits(executables[length], "the training program",
-                               lambda need, free: _memory_advice(config, need, free), mesh.devices.flat[0])
-    return executables[length]
+  def compile_chunk():
+    if pending is not None:
+      t0, future = pending
+      executable = future.result()
+    else:
+      t0 = time.time()
+      executable = jitted.lower(state, length_arg).compile()
+    compile_s = time.time() - t0
+    print(f"compiled the training chunk in {compile_s:.1f} s", file=sys.stderr)
+    device_memory.check_fits(executable, "the training program",
+                             lambda need, free: _memory_advice(config, need, free), mesh.devices.flat[0])
+    return executable, compile_s
 
   tb = _TensorBoard(run_dir)
   start_it = int(jax.numpy.max(state.iteration))
   progress = progress_cls(tc.iterations, start_it, quiet)
   it = start_it
   last_saved = start_it
+  if it < tc.iterations:
+    try:
+      run, compile_s = compile_chunk()
+    except device_memory.DoesNotFitError:
+      if not resume:
+        _empty(run_dir)  # nothing trained: as if never run, so that a new start needs no --force
+      raise
   while it < tc.iterations:
     length = min(tc.chunk_iterations, tc.iterations - it)
-    try:
-      run = compiled_chunk(length, state)
-    except device_memory.DoesNotFitError as e:
-      if it == start_it:  # nothing trained yet: the caller may start again with other settings
-        if not resume:
-          _empty(run_dir)  # as if never run, so that a new start needs no --force
-        raise
-      print(f"\nerror: {e} The checkpoint of iteration {last_saved} is kept: --resume {run_dir} "
-            f"with that flag continues.", file=sys.stderr)
-      return 2
     t0 = time.time()
-    new_state, raw = run(state)
+    new_state, raw = run(state, np.int32(length))
     raw = jax.device_get(raw)
     wall = time.time() - t0
-    compile_s = compile_times.pop(length, 0.0)
     rows = [dict(summarize(_seed_slice(raw, i, n_seeds), it + length, wall), compile_s=compile_s)
             for i in range(n_seeds)]
     bad = [row["loss"] for row in rows if row["loss"] is not None and not math.isfinite(row["loss"])]
@@ -169,6 +164,7 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
       return 3
     state = new_state
     it += length
+    compile_s = 0.0  # reported with the first chunk only
     for d, row in zip(dirs, rows):
       with open(os.path.join(d, "metrics.jsonl"), "a") as f:
         f.write(json.dumps(row) + "\n")

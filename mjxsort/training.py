@@ -1,8 +1,8 @@
 """The training run as pure functions: `make_train(config)` gives `init(key) -> TrainState` and
-`run_chunk(state) -> (state, metrics)`, a `lax.scan` over iterations. One iteration: act in
-n_envs scenes (epsilon-greedy near objects / UCB over masked Q), step them with auto-reset, store
-the transitions, and (after learning_starts) do updates_per_iteration Double-DQN + mask updates,
-refresh priorities, and update the target net on schedule.
+`run_chunk(state, length) -> (state, metrics)`, a loop over `length` iterations. One iteration:
+act in n_envs scenes (epsilon-greedy near objects / UCB over masked Q), step them with auto-reset,
+store the transitions, and (after learning_starts) do updates_per_iteration Double-DQN + mask
+updates, refresh priorities, and update the target net on schedule.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ class TrainConfig:
   updates_per_iteration: int = 1
   """Gradient steps per iteration (after learning_starts)."""
   chunk_iterations: int = 500
-  """Iterations per jitted lax.scan chunk, between host-side logging."""
+  """Iterations per jitted chunk (one program for every chunk length), between host-side logging."""
   checkpoint_interval: int = 5000
   """Iterations between checkpoints (rounded up to whole chunks)."""
   reset_pool_size: int = 64
@@ -122,6 +122,11 @@ def state_shardings(mesh, state: TrainState) -> TrainState:
                     env_state=sharding.split_leading(mesh, state.env_state),
                     episode_return=sharding.split_leading(mesh, state.episode_return),
                     ucb_counts=rep, iteration=rep, key=rep)
+
+
+# What one iteration reports; a chunk reports their sums, and the last epsilon and gamma.
+ITERATION_METRICS = ("episodes", "completed", "sorted", "episode_return", "episode_length", "pushes",
+                     "changes", "loss", "mask_loss", "updates", "q_sum", "q_count", "target_sum")
 
 
 def make_train(config: RunConfig, mesh=None):
@@ -213,6 +218,7 @@ def make_train(config: RunConfig, mesh=None):
         loss=loss, mask_loss=mask_loss, updates=can_learn * tc.updates_per_iteration,
         q_sum=jnp.sum(jnp.where(greedy, q_chosen, 0.0)), q_count=jnp.sum(greedy),
         target_sum=target_sum)
+    assert tuple(metrics) == ITERATION_METRICS, tuple(metrics)
     metrics = {k: jnp.asarray(v, jnp.float32) for k, v in metrics.items()}
     cont = sharding.constrain_leading(mesh, cont)
     ts = ts.replace(learner=learner, replay=replay, env_state=cont,
@@ -220,14 +226,22 @@ def make_train(config: RunConfig, mesh=None):
                     iteration=ts.iteration + 1, key=key)
     return (ts, pool), (metrics, eps, learner.gamma)
 
-  def run_chunk(ts: TrainState, length: int):
+  def run_chunk(ts: TrainState, length):
+    """`length` iterations, a traced int32 (or a Python int): the jitted chunk is one program for
+    every length, so a run's last, shorter chunk needs no compilation of its own."""
     key, k_pool = jax.random.split(ts.key)
     with jax.named_scope("reset_pool"):
       pool = make_reset_pool(env, k_pool, tc.reset_pool_size)
-    (ts, _), (metrics, eps, gamma) = jax.lax.scan(iteration, (ts.replace(key=key), pool), None, length=length)
-    summary = {k: jnp.sum(v) for k, v in metrics.items()}
-    summary["epsilon"] = eps[-1]
-    summary["gamma"] = gamma[-1]
-    return ts, summary
+
+    def body(_, carry):
+      inner, sums, _, _ = carry
+      inner, (metrics, eps, gamma) = iteration(inner, None)
+      sums = {k: sums[k] + metrics[k] for k in ITERATION_METRICS}
+      return inner, sums, jnp.asarray(eps, jnp.float32), jnp.asarray(gamma, jnp.float32)
+
+    zero = jnp.zeros((), jnp.float32)
+    (ts, _), summary, eps, gamma = jax.lax.fori_loop(
+        0, length, body, ((ts.replace(key=key), pool), {k: zero for k in ITERATION_METRICS}, zero, zero))
+    return ts, dict(summary, epsilon=eps, gamma=gamma)
 
   return env, agent, init, run_chunk

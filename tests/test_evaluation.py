@@ -285,8 +285,9 @@ def test_shipped_checkpoint_loads_and_gives_q_maps():
   n, k = run.env.heightmap_size, run.env.n_rotations
   obs = np.zeros((1, n, n), np.float32)
   obs[0, n // 2 - 3:n // 2 + 3, n // 2 - 3:n // 2 + 3] = 0.04  # one cube-sized block
-  q_maps = np.asarray(agent.q_maps(q, obs))
-  logits = np.asarray(agent.mask_net.apply(mask, obs))
+  # one compiled program: op-by-op dispatch of the thesis-size nets takes 2-3 x longer on a CPU
+  q_maps, logits = map(np.asarray, jax.jit(lambda q, m, o: (agent.q_maps(q, o), agent.mask_net.apply(m, o)))(
+      q, mask, obs))
   assert q_maps.shape == logits.shape == (1, n, n, k)
   assert np.isfinite(q_maps).all() and np.isfinite(logits).all()
   open_share = np.mean(1 / (1 + np.exp(-logits)) >= run.explore.mask_threshold)

@@ -18,12 +18,13 @@ def test_q_net_shape_and_negative_values():
   net = networks.make_q_net(tiny_net_config(), 4)
   params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 32, 32)))
   x = jax.random.uniform(jax.random.PRNGKey(1), (3, 32, 32), maxval=0.05)
-  q = net.apply(params, x)
+  apply = jax.jit(net.apply)  # one program per batch size; op-by-op dispatch is slower on a CPU
+  q = apply(params, x)
   chex.assert_shape(q, (3, 32, 32, 4))
   chex.assert_type(q, jnp.float32)
   assert float(q.min()) < 0 < float(q.max())  # no final ReLU
   # instance norm: each image is processed independently of the batch
-  np.testing.assert_allclose(net.apply(params, x[:1]), q[:1], atol=1e-5)
+  np.testing.assert_allclose(apply(params, x[:1]), q[:1], atol=1e-5)
 
 
 def test_thesis_size_q_net_parameter_count():
@@ -111,10 +112,11 @@ def test_update_moves_q_of_executed_pixel_towards_target():
   batch = Batch(index=jnp.arange(15), obs=obs, next_obs=obs, action=action, reward=jnp.full(15, 2.0),
                 terminal=jnp.zeros(15, bool), changed=jnp.ones(15, bool), label=jnp.zeros(15))
   update = jax.jit(agent.update)
-  before = float(jnp.mean(agent.q_maps(learner.q_params, obs)[:, 10, 12, 1]))
+  q_of_pushed_pixel = jax.jit(lambda p: jnp.mean(agent.q_maps(p, obs)[:, 10, 12, 1]))
+  before = float(q_of_pushed_pixel(learner.q_params))
   for _ in range(20):
     learner, info = update(learner, batch)
-  after = float(jnp.mean(agent.q_maps(learner.q_params, obs)[:, 10, 12, 1]))
+  after = float(q_of_pushed_pixel(learner.q_params))
   assert abs(after - 2.0) < abs(before - 2.0) * 0.5, (before, after)
   chex.assert_shape(info["td_error"], (15,))
   assert int(learner.updates) == 20
@@ -249,8 +251,9 @@ def test_update_in_splits_is_the_whole_batch_update():
   action = jnp.stack([jnp.arange(15) % 4, jnp.arange(15) * 2, 31 - jnp.arange(15)], axis=1)
   y = jnp.linspace(-1.0, 3.0, 15)
   params = net.init(jax.random.PRNGKey(0), obs[:1])
-  ref_loss, ref_grads = jax.value_and_grad(lambda p: jnp.mean(optax.huber_loss(
-      net.apply(p, obs)[jnp.arange(15), action[:, 1], action[:, 2], action[:, 0]], y)))(params)
+  # (each computation jitted: op-by-op dispatch takes longer on a CPU than compiling it whole)
+  ref_loss, ref_grads = jax.jit(jax.value_and_grad(lambda p: jnp.mean(optax.huber_loss(
+      net.apply(p, obs)[jnp.arange(15), action[:, 1], action[:, 2], action[:, 0]], y))))(params)
 
   def loss_fn(p, part):
     o, a, t = part
@@ -258,7 +261,7 @@ def test_update_in_splits_is_the_whole_batch_update():
     return jnp.mean(optax.huber_loss(q, t)), q
 
   for splits in (3, 5):
-    (loss, q), grads = mean_value_and_grad(loss_fn, params, (obs, action, y), splits)
+    (loss, q), grads = jax.jit(lambda p: mean_value_and_grad(loss_fn, p, (obs, action, y), splits))(params)
     chex.assert_shape(q, (15,))
     np.testing.assert_allclose(loss, ref_loss, rtol=1e-5)
     for g, r in zip(jax.tree.leaves(grads), jax.tree.leaves(ref_grads)):
@@ -296,13 +299,18 @@ def test_joint_next_forward_is_the_same_double_dqn_update():
   learner = separate.init(jax.random.PRNGKey(0), n)
   learner = learner.replace(target_params=separate.init(jax.random.PRNGKey(3), n).q_params)
 
-  q_online = separate.q_net.apply(learner.q_params, next_obs)
-  keep = jax.nn.sigmoid(separate.mask_net.apply(learner.mask_params, next_obs)) >= 0.5
-  assert 0.1 < float(jnp.mean(keep)) < 0.9
-  best = jnp.argmax(jnp.where(keep, q_online, -jnp.inf).reshape(b, -1), axis=1)
-  q_target = separate.q_net.apply(learner.target_params, next_obs).reshape(b, -1)[jnp.arange(b), best]
-  y = reward + 0.9 * (1.0 - terminal) * q_target
-  q_sa = separate.q_net.apply(learner.q_params, obs)[jnp.arange(b), action[:, 1], action[:, 2], action[:, 0]]
+  @jax.jit  # (one program: op-by-op dispatch takes longer on a CPU)
+  def reference(learner):
+    q_online = separate.q_net.apply(learner.q_params, next_obs)
+    keep = jax.nn.sigmoid(separate.mask_net.apply(learner.mask_params, next_obs)) >= 0.5
+    best = jnp.argmax(jnp.where(keep, q_online, -jnp.inf).reshape(b, -1), axis=1)
+    q_target = separate.q_net.apply(learner.target_params, next_obs).reshape(b, -1)[jnp.arange(b), best]
+    y = reward + 0.9 * (1.0 - terminal) * q_target
+    q_sa = separate.q_net.apply(learner.q_params, obs)[jnp.arange(b), action[:, 1], action[:, 2], action[:, 0]]
+    return jnp.mean(keep), q_sa, y
+
+  keep_share, q_sa, y = reference(learner)
+  assert 0.1 < float(keep_share) < 0.9
 
   ref, ref_info = jax.jit(separate.update)(learner, batch)
   head = lambda p: p["params"]["head"]["kernel"]

@@ -38,45 +38,38 @@ def test_small_flags_are_small_config():
   assert train_cli.config_from_args(args) == small_config()
 
 
-def test_chunk_runs_learns_and_keeps_shapes():
-  cfg = small_config()
-  _, _, init, run_chunk = make_train(cfg)
-  state = jax.jit(init)(jax.random.PRNGKey(0))
-  chunk = jax.jit(run_chunk, static_argnums=1, donate_argnums=0)
-  shapes = jax.eval_shape(lambda: state)
-  new, metrics = chunk(state, 10)
-  assert int(new.iteration) == 10
-  # learning starts at iteration 5 and needs a full batch of 15: 2 scenes fill it at iteration 7
-  assert float(metrics["updates"]) == 3
-  assert float(metrics["pushes"]) == 20
-  assert int(new.replay.count) == 20
-  assert jax.tree.structure(new) == jax.tree.structure(shapes)
-  for a, b in zip(jax.tree.leaves(new), jax.tree.leaves(shapes)):
-    assert a.shape == b.shape and a.dtype == b.dtype
-  # the greedy orientation counts grow only for greedy choices
-  assert float(new.ucb_counts.sum()) <= 4 + 20
-
-
 def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
+  """25 iterations in chunks of 10: the last, shorter chunk runs the same compiled program; a run
+  stopped after its first chunk and resumed ends bit for bit where the uninterrupted run ends."""
   full = tmp_path / "full"
   part = tmp_path / "part"
-  assert _cli(SMALL_FLAGS + ["--iterations", "20", "--out-dir", str(full)]).returncode == 0
+  assert _cli(SMALL_FLAGS + ["--iterations", "25", "--out-dir", str(full)]).returncode == 0
   # a time limit that has passed after the first chunk: stops there with a checkpoint
-  r = _cli(SMALL_FLAGS + ["--iterations", "20", "--time-limit", "1e-4", "--out-dir", str(part)])
+  r = _cli(SMALL_FLAGS + ["--iterations", "25", "--time-limit", "1e-4", "--out-dir", str(part)])
   assert r.returncode == 0, r.stderr
-  assert "stopped at the time limit after iteration 10 of 20" in r.stderr
+  assert "stopped at the time limit after iteration 10 of 25" in r.stderr
   with open(part / "checkpoint" / "meta.json") as f:
     assert json.load(f)["iteration"] == 10
   r = _cli(["--resume", str(part), "--quiet"])
   assert r.returncode == 0, r.stderr
+  assert r.stderr.count("compiled the training chunk") == 1, r.stderr  # chunks of 10 and 5: one program
   with np.load(full / "checkpoint" / "state.npz") as a, np.load(part / "checkpoint" / "state.npz") as b:
     assert a.files == b.files
     for k in a.files:
       np.testing.assert_array_equal(a[k], b[k], err_msg=k)
   rows = [json.loads(line) for line in open(part / "metrics.jsonl")]
-  assert [r["iteration"] for r in rows] == [10, 20]
+  assert [r["iteration"] for r in rows] == [10, 20, 25]
   rows = [json.loads(line) for line in open(full / "metrics.jsonl")]
-  assert rows[0]["compile_s"] > 0 and rows[1]["compile_s"] == 0  # compiled once, reported apart
+  assert [r["iteration"] for r in rows] == [10, 20, 25]
+  assert rows[0]["compile_s"] > 0 and rows[1]["compile_s"] == rows[2]["compile_s"] == 0  # compiled once, reported apart
+  # learning starts at iteration 5 and needs a full batch of 15: 2 scenes fill it at iteration 7
+  assert [r["updates"] for r in rows] == [3, 10, 5]
+  # the saved state has the structure, shapes and dtypes of a fresh one (load_state checks them)
+  _, _, init, _ = make_train(small_config())
+  state = checkpoint.load_state(str(full), jax.eval_shape(init, jax.random.PRNGKey(0)))
+  assert int(state.iteration) == 25 and int(state.replay.count) == 2 * 25
+  # the greedy orientation counts (from 1 each) grow only for greedy choices
+  assert 4 <= float(state.ucb_counts.sum()) <= 4 + 2 * 25
 
 
 def test_vmapped_seeds_start_as_the_single_runs_of_their_seeds(tmp_path):
@@ -110,16 +103,17 @@ def test_vmapped_seeds_start_as_the_single_runs_of_their_seeds(tmp_path):
 
 def test_policy_file_roundtrip_and_mismatch_errors(tmp_path):
   cfg = small_config()
-  _, agent, init, _ = make_train(cfg)
-  state = jax.jit(init)(jax.random.PRNGKey(0))
+  size = cfg.env.heightmap_size
+  _, agent, _, _ = make_train(cfg)
+  learner = jax.jit(agent.init, static_argnums=1)(jax.random.PRNGKey(0), size)  # the run's learner alone
   path = str(tmp_path / "policy.npz")
-  checkpoint.save_policy(path, state.learner.q_params, state.learner.mask_params)
-  q, m = checkpoint.load_policy(path, state.learner.q_params, state.learner.mask_params)
-  for a, b in zip(jax.tree.leaves(q), jax.tree.leaves(state.learner.q_params)):
+  checkpoint.save_policy(path, learner.q_params, learner.mask_params)
+  q, m = checkpoint.load_policy(path, learner.q_params, learner.mask_params)
+  for a, b in zip(jax.tree.leaves((q, m)), jax.tree.leaves((learner.q_params, learner.mask_params))):
     np.testing.assert_array_equal(a, b)
   other = presets.with_overrides(cfg, dict(env=dict(n_rotations=8)))
-  _, _, init8, _ = make_train(other)
-  shapes = jax.eval_shape(init8, jax.random.PRNGKey(0)).learner
+  _, agent8, _, _ = make_train(other)
+  shapes = jax.eval_shape(lambda k: agent8.init(k, size), jax.random.PRNGKey(0))
   with pytest.raises(checkpoint.CheckpointError, match="head.*shape"):
     checkpoint.load_policy(path, shapes.q_params, shapes.mask_params)
   with pytest.raises(checkpoint.CheckpointError, match="does not exist"):
@@ -238,22 +232,6 @@ def test_the_cli_splits_updates_when_the_program_does_not_fit(tmp_path, monkeypa
   assert train_cli.main(SMALL_FLAGS + ["--iterations", "10", "--update-splits", "3",
                                        "--out-dir", str(tmp_path / "given3")]) == 2
   assert calls == [3]
-
-
-def test_a_later_chunk_that_does_not_fit_keeps_the_run(tmp_path, monkeypatch, capsys):
-  """The last, shorter chunk is a program of its own; if it does not fit, the run so far stays and
-  the CLI does not start it again from scratch."""
-  from mjxsort import device_memory, run as run_mod
-  sizes = iter([0])  # the 10-iteration chunk fits, the 5-iteration one does not
-  monkeypatch.setattr(device_memory, "needed_bytes", lambda c: next(sizes, 10 * 2 ** 30))
-  monkeypatch.setattr(device_memory, "available_bytes", lambda d: 4 * 2 ** 30)
-  out = str(tmp_path / "run")
-  code = run_mod.train_loop(small_config(iterations=15), out, resume=False, quiet=True,
-                            progress_cls=train_cli.Progress, summarize=train_cli.summarize, warn=lambda c: None)
-  assert code == 2
-  assert "The checkpoint of iteration 10 is kept: --resume" in capsys.readouterr().err
-  with open(os.path.join(out, "checkpoint", "meta.json")) as f:
-    assert json.load(f)["iteration"] == 10
 
 
 @pytest.mark.slow
