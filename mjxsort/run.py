@@ -85,7 +85,6 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
   # time is reported apart
   jitted = jax.jit(run_chunk, donate_argnums=0, out_shardings=(shardings, sharding.replicated(mesh)))
   length_arg = jax.ShapeDtypeStruct((), np.int32)
-  compiled = {}  # "chunk": the executable, once compiled
   pending = None  # (start time, future) of the compilation started early
   compiler = concurrent.futures.ThreadPoolExecutor(1)
   if resume:
