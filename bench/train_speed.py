@@ -53,7 +53,8 @@ def main():
     length = np.int32(args.chunk)
     chunk = jax.jit(run_chunk, donate_argnums=0).lower(state, length).compile()
     compile_s = time.perf_counter() - t0
-    # the first chunk fills the replay past one batch, so that every timed iteration updates
+    # the first chunk fills the replay past one batch where n_envs x chunk >= the batch size, so that
+    # every timed iteration updates (updates_in_chunk in the output says whether it did)
     state, m = chunk(state, length)
     jax.block_until_ready(m)
     t0 = time.perf_counter()
