@@ -61,7 +61,8 @@ def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
   assert [r["iteration"] for r in rows] == [10, 20, 25]
   rows = [json.loads(line) for line in open(full / "metrics.jsonl")]
   assert [r["iteration"] for r in rows] == [10, 20, 25]
-  assert rows[0]["compile_s"] > 0 and rows[1]["compile_s"] == rows[2]["compile_s"] == 0  # compiled once, reported apart
+  # compiled once, reported apart
+  assert rows[0]["compile_s"] > 0 and rows[1]["compile_s"] == rows[2]["compile_s"] == 0
   # learning starts at iteration 5 and needs a full batch of 15: 2 scenes fill it at iteration 7
   assert [r["updates"] for r in rows] == [3, 10, 5]
   # the saved state has the structure, shapes and dtypes of a fresh one (load_state checks them)
