@@ -1,6 +1,8 @@
 """`python evaluate.py`: evaluate a policy on the thesis test protocol (or any scene file).
 
-  python evaluate.py --policy RUN_DIR|heuristic|random [--scenes protocol|protocol-2|FILE] [--out DIR]
+  python evaluate.py --policy RUN_DIR|heuristic|random [--scenes NAME|FILE] [--out DIR]
+    (NAME: protocol, protocol-2, validation, validation-2; the validation sets are held out
+    from the protocol, for choosing settings such as --adapt-lr)
   python evaluate.py --policy RUN_DIR_A RUN_DIR_B ... --out DIR   (separate runs of several seeds)
   (several seeds, of one --n-seeds run or separate runs: each seed, then mean +- std over them)
   python evaluate.py --compare EVAL_A EVAL_B ...
@@ -31,8 +33,9 @@ def build_parser():
                  help="training run directory (config.json + policy.npz), heuristic or random; "
                       "several run directories (seeds of one configuration): each, then mean +- std")
   p.add_argument("--scenes", default="protocol",
-                 help="'protocol' (the shipped 40 scenes), 'protocol-2' (the same with 1 cube and 1 cuboid) "
-                      "or a scene file")
+                 help="'protocol' (the shipped 40 scenes), 'protocol-2' (the same with 1 cube and 1 cuboid), "
+                      "'validation' / 'validation-2' (40 held-out scenes of each size, for choosing settings "
+                      "such as --adapt-lr) or a scene file")
   p.add_argument("--out", default=None, help="output directory (default: <run>/eval or eval-<policy>)")
   p.add_argument("--force", action="store_true", help="overwrite an existing output directory")
   p.add_argument("--plot-episodes", type=int, default=4, help="episodes with Q-value curves and strips")

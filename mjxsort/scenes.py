@@ -12,6 +12,8 @@ x, y are table coordinates (origin at the table centre, x to the right, y away f
 `--cubes 1 --cuboids 1` writes the same protocol for a smaller task (the shipped "protocol-2",
 for `--preset tiny`): its random split keeps at least one object of each type, as the thesis'
 does, and its challenging scenes keep the first cubes and cuboids of each 6-object arrangement.
+`--set validation` writes 40 held-out scenes drawn the same way from another seed (shipped as
+"validation" and "validation-2"), for choosing settings without tuning on the test scenes.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from mjxsort.env.config import EnvConfig
 FORMAT = "mjxsort-scenes/1"
 OBJECT_TYPES = ("cube", "cuboid")
 PROTOCOL_SEED = 2022
+VALIDATION_SEED = 2023
 
 
 class SceneFileError(ValueError):
@@ -118,8 +121,10 @@ def parse_scenes(doc, source="scene file", workspace_half=0.2) -> list[Scene]:
   return scenes
 
 
-SHIPPED = {"protocol": "protocol.json", "protocol-2": "protocol-2.json"}
-"""Scene sets shipped with the package, by name: the thesis' protocol, and its 2-object version."""
+SHIPPED = {"protocol": "protocol.json", "protocol-2": "protocol-2.json",
+           "validation": "validation.json", "validation-2": "validation-2.json"}
+"""Scene sets shipped with the package, by name: the thesis' protocol, its 2-object version, and a
+held-out validation set of each size (for choosing settings without looking at the test scenes)."""
 
 
 def load_scenes(path) -> list[Scene]:
@@ -238,41 +243,70 @@ def _first_of_each(scene: Scene, n_cubes: int, n_cuboids: int) -> Scene:
   return dataclasses.replace(scene, objects=tuple(o for o in scene.objects if o in cubes or o in cuboids))
 
 
+def _check_counts(n_cubes, n_cuboids):
+  if not (1 <= n_cubes <= 3 and 1 <= n_cuboids <= 3):
+    raise ValueError(f"the protocol and validation sets take 1 to 3 cubes and 1 to 3 cuboids, "
+                     f"got {n_cubes} and {n_cuboids}")
+
+
+def _drawn_scenes(rng, prefix, n_training, n_split, n_cubes, n_cuboids, config) -> list[Scene]:
+  """Training-like scenes, then scenes with a random split of the objects between the types (at
+  least one object of each type)."""
+  total = n_cubes + n_cuboids
+  scenes = [Scene(f"{prefix}train_like_{i:02d}", _random_objects(rng, n_cubes, n_cuboids, config), "training")
+            for i in range(n_training)]
+  for i in range(n_split):
+    cubes = int(rng.integers(1, total))
+    scenes.append(Scene(f"{prefix}random_split_{i:02d}", _random_objects(rng, cubes, total - cubes, config),
+                        "random_split"))
+  return scenes
+
+
 def make_protocol(config: EnvConfig = EnvConfig(), seed: int = PROTOCOL_SEED, n_cubes: int = 3,
                   n_cuboids: int = 3) -> list[Scene]:
   """The thesis' 40 test scenes (3 cubes and 3 cuboids), generated deterministically from `seed`;
   other counts give the same design for a task of that size (at most 3 of each)."""
-  if not (1 <= n_cubes <= 3 and 1 <= n_cuboids <= 3):
-    raise ValueError(f"the protocol takes 1 to 3 cubes and 1 to 3 cuboids, got {n_cubes} and {n_cuboids}")
-  total = n_cubes + n_cuboids
-  rng = np.random.default_rng(seed)
-  scenes = [Scene(f"train_like_{i:02d}", _random_objects(rng, n_cubes, n_cuboids, config), "training")
-            for i in range(25)]
-  for i in range(10):
-    cubes = int(rng.integers(1, total))  # at least one object of each type
-    scenes.append(Scene(f"random_split_{i:02d}", _random_objects(rng, cubes, total - cubes, config),
-                        "random_split"))
+  _check_counts(n_cubes, n_cuboids)
+  scenes = _drawn_scenes(np.random.default_rng(seed), "", 25, 10, n_cubes, n_cuboids, config)
   return scenes + [_first_of_each(s, n_cubes, n_cuboids) for s in _challenging(config)]
 
 
+def make_validation(config: EnvConfig = EnvConfig(), seed: int = VALIDATION_SEED, n_cubes: int = 3,
+                    n_cuboids: int = 3) -> list[Scene]:
+  """40 held-out scenes drawn as the protocol's are, from another seed: 30 training-like and 10
+  with a random split, names prefixed "val_". For choosing what the thesis leaves open (the test
+  step's size, a checkpoint) without tuning on the test scenes. The protocol's 5 hand-made
+  arrangements have no drawn counterpart, so they are left out here rather than repeated."""
+  _check_counts(n_cubes, n_cuboids)
+  return _drawn_scenes(np.random.default_rng(seed), "val_", 30, 10, n_cubes, n_cuboids, config)
+
+
 def main(argv=None):
-  p = argparse.ArgumentParser(description="Write the thesis test protocol as a scene file.")
-  p.add_argument("--out", default=None, help="default: the shipped file of these counts (protocol.json "
-                 "for 3 + 3, protocol-2.json for 1 + 1); other counts need --out")
-  p.add_argument("--seed", type=int, default=PROTOCOL_SEED)
+  p = argparse.ArgumentParser(description="Write the thesis test protocol, or the validation set, as a "
+                              "scene file.")
+  p.add_argument("--set", choices=("protocol", "validation"), default="protocol",
+                 help="protocol: the 40 test scenes; validation: 40 held-out scenes drawn the same way")
+  p.add_argument("--out", default=None, help="default: the shipped file of this set and these counts "
+                 "(protocol.json / validation.json for 3 + 3, protocol-2.json / validation-2.json for 1 + 1); "
+                 "other counts need --out")
+  p.add_argument("--seed", type=int, default=None, help="default: the shipped file's seed "
+                 f"({PROTOCOL_SEED} for the protocol, {VALIDATION_SEED} for the validation set)")
   p.add_argument("--cubes", type=int, default=3, help="cubes per scene (1-3; the thesis: 3)")
   p.add_argument("--cuboids", type=int, default=3, help="cuboids per scene (1-3; the thesis: 3)")
   p.add_argument("--force", action="store_true", help="overwrite an existing file")
   args = p.parse_args(argv)
+  make, seed = {"protocol": (make_protocol, PROTOCOL_SEED),
+                "validation": (make_validation, VALIDATION_SEED)}[args.set]
   if args.out is None:
-    # never let a smaller protocol default onto the thesis' file
-    shipped = {(3, 3): SHIPPED["protocol"], (1, 1): SHIPPED["protocol-2"]}.get((args.cubes, args.cuboids))
-    if shipped is None:
-      p.error(f"--out is needed for {args.cubes} cubes and {args.cuboids} cuboids (no shipped file of these counts)")
-    args.out = os.path.join(os.path.dirname(__file__), "data", shipped)
+    # never let a smaller set default onto the thesis-size file
+    suffix = {(3, 3): "", (1, 1): "-2"}.get((args.cubes, args.cuboids))
+    if suffix is None:
+      p.error(f"--out is needed for {args.cubes} cubes and {args.cuboids} cuboids "
+              "(no shipped file of these counts)")
+    args.out = os.path.join(os.path.dirname(__file__), "data", SHIPPED[args.set + suffix])
   try:
-    save_scenes(make_protocol(seed=args.seed, n_cubes=args.cubes, n_cuboids=args.cuboids), args.out,
-                force=args.force)
+    save_scenes(make(seed=seed if args.seed is None else args.seed, n_cubes=args.cubes, n_cuboids=args.cuboids),
+                args.out, force=args.force)
   except (FileExistsError, ValueError) as e:
     raise SystemExit(f"error: {e}")
   print(f"wrote {args.out}")
