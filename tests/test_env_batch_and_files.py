@@ -106,10 +106,11 @@ def test_validation_sets_are_shipped_and_held_out_from_the_protocol(tmp_path):
     assert all(s.n_cubes + s.n_cuboids == per_scene for s in held_out)
     assert all(s.name.startswith("val_") for s in held_out)
   assert not placements(["validation", "validation-2"]) & placements(["protocol", "protocol-2"])
-  out = tmp_path / "v2.json"
-  subprocess.run([sys.executable, "-m", "mjxsort.scenes", "--set", "validation", "--cubes", "1", "--cuboids",
-                  "1", "--out", str(out)], check=True, cwd=ROOT)
-  assert scenes.load_scenes(out) == scenes.load_scenes("validation-2")
+  for name, counts in (("validation", "3"), ("validation-2", "1")):
+    out = tmp_path / f"{name}.json"
+    subprocess.run([sys.executable, "-m", "mjxsort.scenes", "--set", "validation", "--cubes", counts,
+                    "--cuboids", counts, "--out", str(out)], check=True, cwd=ROOT)
+    assert scenes.load_scenes(out) == scenes.load_scenes(name), name
 
 
 @pytest.mark.parametrize("mutate, message", [
