@@ -136,7 +136,8 @@ def load_scenes(path) -> list[Scene]:
     with open(path) as f:
       doc = json.load(f)
   except FileNotFoundError:
-    raise SceneFileError(f"scene file {path} does not exist") from None
+    raise SceneFileError(f"scene file {path} does not exist (shipped scene sets: "
+                         f"{', '.join(SHIPPED)})") from None
   except json.JSONDecodeError as e:
     raise SceneFileError(f"scene file {path} is not valid JSON: {e}") from None
   return parse_scenes(doc, str(path))

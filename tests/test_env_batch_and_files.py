@@ -135,6 +135,11 @@ def test_malformed_scene_file_names_scene_and_field(tmp_path, mutate, message):
     scenes.load_scenes(path)
 
 
+def test_unknown_scene_set_name_lists_the_shipped_sets():
+  with pytest.raises(scenes.SceneFileError, match="validation-3 does not exist.*protocol-2, validation"):
+    scenes.load_scenes("validation-3")
+
+
 def test_scene_needs_enough_slots():
   s = scenes.Scene("many", tuple(scenes.SceneObject("cube", 0.0, 0.0) for _ in range(3)))
   with pytest.raises(scenes.SceneFileError, match="'many' has 3 cubes"):
