@@ -31,7 +31,8 @@ class Adapter:
   """init(params) -> optimiser state; step(params, opt_state, obs, action, next_obs, reward,
   terminal, changed) -> (params, opt_state) for one scene; params = (q_params, mask_params)."""
 
-  def __init__(self, agent: Agent, learning_rate: float, optimizer: str, gamma: float):
+  def __init__(self, agent: Agent, learning_rate, optimizer: str, gamma: float):
+    # learning_rate: a float or a traced scalar (the evaluation program takes it as an argument)
     if optimizer not in ADAPT_OPTIMIZERS:
       raise ValueError(f"adaptation optimizer {optimizer!r}: choose one of {ADAPT_OPTIMIZERS}")
     self.agent, self.gamma = agent, gamma

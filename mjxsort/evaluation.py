@@ -106,22 +106,26 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
   split = sharding.scene_sharded(sharding.make_mesh(n_dev))
   specs, ids = jax.device_put((specs, ids), split)
   program = episode_program(env.config, kind, eval_config, run)
-  out = program(specs, ids, (q_params, mask_params))
+  out = program(specs, ids, (q_params, mask_params), jnp.float32(eval_config.adapt_learning_rate))
   return jax.tree.map(lambda x: np.asarray(x)[:n_scenes], out)
 
 
-@functools.lru_cache(maxsize=8)
 def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, run: RunConfig | None = None):
-  """The jitted evaluation of a batch of scenes: (specs, scene_ids, (q_params, mask_params)) ->
-  traces. The weights are an argument, not constants of the program, so every policy of one
-  configuration (the seeds of a run) runs the same compiled program."""
+  """The jitted evaluation of a batch of scenes: (specs, scene_ids, (q_params, mask_params),
+  adapt_learning_rate) -> traces. The weights and the adaptation step size are arguments, not
+  constants of the program, so every policy of one configuration (the seeds of a run) and every
+  step size of a sweep run the same compiled program (eval_config.adapt_learning_rate is unused)."""
+  return _episode_program(env_config, kind, dataclasses.replace(eval_config, adapt_learning_rate=1.0), run)
+
+
+@functools.lru_cache(maxsize=8)
+def _episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, run: RunConfig | None):
   env = BinSortEnv(env_config)
   c = env_config
   steps = max_episode_steps(c, c.n_objects)
   gamma = run.agent.gamma if run is not None else 0.99
   if kind == "checkpoint":
     agent = Agent(run.agent, run.net, c.n_rotations, run.explore.mask_threshold)
-    adapter = Adapter(agent, eval_config.adapt_learning_rate, eval_config.adapt_optimizer, gamma)
   adapting = kind == "checkpoint" and eval_config.adapt
   k_frames = eval_config.strip_frames
 
@@ -138,7 +142,9 @@ def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, r
     a = ucb_action(q, jnp.ones(c.n_rotations), 1, 0.0)
     return a, q[a[1], a[2], a[0]]
 
-  def one_scene(spec, scene_id, params):
+  def one_scene(spec, scene_id, params, adapt_learning_rate):
+    if adapting:
+      adapter = Adapter(agent, adapt_learning_rate, eval_config.adapt_optimizer, gamma)
     key = jax.random.fold_in(jax.random.PRNGKey(eval_config.seed), scene_id)
     state = env.reset_to(spec)
     frames = jnp.zeros((k_frames,) + state.obs.shape, jnp.float16)
@@ -180,7 +186,7 @@ def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, r
                 steps=final.step_count, frames=frames, initial_active=state.active,
                 adapt_delta=jnp.asarray(delta, jnp.float32))
 
-  return jax.jit(jax.vmap(one_scene, in_axes=(0, 0, None)))
+  return jax.jit(jax.vmap(one_scene, in_axes=(0, 0, None, None)))
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:

@@ -141,6 +141,11 @@ def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_chec
   adapted = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=True), run, q, mask)
   frozen = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, q, mask)
   assert np.all(adapted["adapt_delta"] > 0)
+  # ten times the step size (the thesis' 1e-4 is the default), the same compiled program
+  larger = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=True, adapt_learning_rate=1e-3),
+                           run, q, mask)
+  assert np.all(larger["adapt_delta"] > 3 * adapted["adapt_delta"]), (larger["adapt_delta"], adapted["adapt_delta"])
+  assert ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=True), run)._cache_size() == 1
   assert np.all(frozen["adapt_delta"] == 0)
   assert hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest() == digest
   # and through the CLI
@@ -267,7 +272,8 @@ def test_policies_of_one_configuration_run_one_compiled_program(tiny_checkpoint)
   other_q = jax.tree.map(lambda x: -x, q)  # another policy of the same configuration
   ids = np.arange(2)
   # the weights are arguments of the program, not constants baked into it
-  assert program.lower(specs, ids, (q, mask)).as_text() == program.lower(specs, ids, (other_q, mask)).as_text()
+  lr = np.float32(1e-4)
+  assert program.lower(specs, ids, (q, mask), lr).as_text() == program.lower(specs, ids, (other_q, mask), lr).as_text()
   a = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, q, mask)
   b = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, other_q, mask)
   assert ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=False), run) is program
