@@ -5,6 +5,8 @@
     from the protocol, for choosing settings such as --adapt-lr)
   python evaluate.py --policy RUN_DIR_A RUN_DIR_B ... --out DIR   (separate runs of several seeds)
   (several seeds, of one --n-seeds run or separate runs: each seed, then mean +- std over them)
+  python evaluate.py --policy RUN_DIR --adapt-lr-sweep 1e-4 3e-4 1e-3   (one evaluation per test
+    step, <out>/adapt-lr-<step>/, then one table; the steps share one compiled program)
   python evaluate.py --compare EVAL_A EVAL_B ...
 """
 
@@ -41,6 +43,9 @@ def build_parser():
   p.add_argument("--plot-episodes", type=int, default=4, help="episodes with Q-value curves and strips")
   p.add_argument("--video", action="store_true", help="render episode videos (needs an OpenGL backend)")
   p.add_argument("--compare", nargs="+", metavar="EVAL_DIR", help="one table of several evaluations")
+  p.add_argument("--adapt-lr-sweep", nargs="+", type=float, metavar="LR",
+                 help="evaluate once per test-time step size (checkpoints with adaptation only), each "
+                      "in <out>/adapt-lr-<step>, then one table of the steps; instead of --adapt-lr")
   cli.add_dataclass_flags(p, EvalConfig, aliases={"adapt_learning_rate": ("--adapt-lr",)})
   cli.add_dataclass_flags(p, EnvConfig, prefix="env_", skip=("n_cubes", "n_cuboids"),
                           title="environment (heuristic and random policies only)")
@@ -85,11 +90,38 @@ def main(argv=None):
     seed_runs = (checkpoint.side_by_side_seed_dirs(args.policy[0]) if len(args.policy) == 1
                  else _separate_runs(args))
     out = args.out or (f"eval-{policy}" if policy in ("heuristic", "random") else os.path.join(policy, "eval"))
+    if args.adapt_lr_sweep:
+      _check_sweep(args, eval_config)
     if os.path.exists(out) and os.listdir(out) and not args.force:
       raise ValueError(f"output directory {out} exists and is not empty; pass --force to overwrite")
   except (ValueError, checkpoint.CheckpointError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
+  if not args.adapt_lr_sweep:
+    return _evaluate_policies(args, policy, seed_runs, eval_config, scene_list, out)
+  # a sweep over the test step: one evaluation per step in one process, so one compiled program
+  rows = []
+  for lr in args.adapt_lr_sweep:
+    step_out = os.path.join(out, f"adapt-lr-{lr:g}")
+    code = _evaluate_policies(args, policy, seed_runs, dataclasses.replace(eval_config, adapt_learning_rate=lr),
+                              scene_list, step_out)
+    if code:
+      return code
+    with open(os.path.join(step_out, "results.json")) as f:
+      rows.append((lr, step_out, json.load(f)))
+  table = _sweep_table(rows)
+  with open(os.path.join(out, "results.json"), "w") as f:
+    json.dump(dict(sweep=[dict(adapt_learning_rate=lr, dir=os.path.basename(d), **_sweep_fields(r))
+                          for lr, d, r in rows],
+                   policy=policy, scenes=args.scenes, adapt_optimizer=eval_config.adapt_optimizer), f, indent=1)
+  with open(os.path.join(out, "results.md"), "w") as f:
+    f.write(f"# Test-step sweep of {policy} on {args.scenes} ({eval_config.adapt_optimizer} steps)\n\n{table}\n")
+  print(f"\n{table}\n\nwrote {out}/results.md and results.json (each step in its own directory)")
+  return 0
+
+
+def _evaluate_policies(args, policy: str, seed_runs, eval_config, scene_list, out: str) -> int:
+  """One policy, or each seed then mean +- std over them, into out."""
   if not seed_runs:
     return _evaluate(args, policy, eval_config, scene_list, out)
   # several seeds trained side by side: each evaluated on its own, then mean +- std over seeds
@@ -114,6 +146,42 @@ def main(argv=None):
 
 
 METRICS = ("complete_pct", "gmax_mean", "change_pct", "na_mean")
+
+
+def _check_sweep(args, eval_config):
+  if args.adapt_learning_rate is not None:
+    raise ValueError("give either --adapt-lr or --adapt-lr-sweep, not both")
+  if not eval_config.adapt:
+    raise ValueError("--adapt-lr-sweep sweeps the test-time adaptation step; it cannot go with --no-adapt")
+  if any(p in ("heuristic", "random") for p in args.policy):
+    raise ValueError("--adapt-lr-sweep: the heuristic and random policies do not adapt; give run directories")
+  for lr in args.adapt_lr_sweep:
+    if not lr > 0:
+      raise ValueError(f"--adapt-lr-sweep: every step must be positive, got {lr:g}")
+  if len(set(args.adapt_lr_sweep)) < len(args.adapt_lr_sweep):
+    raise ValueError(f"--adapt-lr-sweep: steps repeat: {args.adapt_lr_sweep}")
+
+
+def _sweep_fields(result: dict) -> dict:
+  """The metrics of one step: a single policy's, or the mean over seeds ("over_seeds")."""
+  if "over_seeds" in result:
+    return dict(over_seeds=result["over_seeds"])
+  return _metric_fields(result)
+
+
+def _sweep_table(rows) -> str:
+  """One row per step: Complete %, G_max, Change %, N_A (mean +- std over seeds for several)."""
+  lines = ["| test step | Complete % | G_max | Change % | N_A |", "|---|---|---|---|---|"]
+  for lr, _, r in rows:
+    cells = []
+    for k, spec in (("complete_pct", ".1f"), ("gmax_mean", ".2f"), ("change_pct", ".1f"), ("na_mean", ".1f")):
+      if "over_seeds" in r:
+        m = r["over_seeds"][k]
+        cells.append("-" if m["mean"] is None else f"{m['mean']:{spec}} +- {m['std']:{spec}}")
+      else:
+        cells.append("-" if r[k] is None else format(r[k], spec))
+    lines.append(f"| {lr:g} | " + " | ".join(cells) + " |")
+  return "\n".join(lines)
 
 
 def _separate_runs(args) -> list[str]:

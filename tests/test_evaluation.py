@@ -148,12 +148,38 @@ def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_chec
   assert ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=True), run)._cache_size() == 1
   assert np.all(frozen["adapt_delta"] == 0)
   assert hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest() == digest
-  # and through the CLI
+  # and through the CLI, both steps as a sweep in one process: each the pushes of its own run above
   scene_file = tmp_path / "two.json"
   scene_file.write_text(json.dumps(sc.scenes_to_doc(scene_list)))
-  r = _evaluate(["--policy", str(tiny_checkpoint), "--scenes", str(scene_file), "--out", str(tmp_path / "e")])
+  out = tmp_path / "e"
+  r = _evaluate(["--policy", str(tiny_checkpoint), "--scenes", str(scene_file), "--out", str(out),
+                 "--adapt-lr-sweep", "1e-4", "1e-3"])
   assert r.returncode == 0, r.stderr
+  for lr, direct in ((1e-4, adapted), (1e-3, larger)):
+    step_dir = out / f"adapt-lr-{lr:g}"
+    assert json.loads((step_dir / "results.json").read_text())["eval"]["adapt_learning_rate"] == lr
+    for i, record in enumerate(json.loads((step_dir / "traces.json").read_text())):
+      n = int(direct["valid"][i].sum())
+      assert record["actions"] == direct["action"][i][:n].tolist(), (lr, i)
+  sweep = json.loads((out / "results.json").read_text())["sweep"]
+  assert [row["adapt_learning_rate"] for row in sweep] == [1e-4, 1e-3]
+  assert "| 0.001 |" in (out / "results.md").read_text()
   assert hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest() == digest
+
+
+def test_step_sweep_flags_are_checked(tmp_path, tiny_checkpoint, capsys):
+  from mjxsort import evaluate_cli
+  base = ["--policy", str(tiny_checkpoint), "--out", str(tmp_path / "e")]
+  for extra, message in (
+      (["--adapt-lr-sweep", "1e-4", "--adapt-lr", "1e-3"], "either --adapt-lr or --adapt-lr-sweep"),
+      (["--adapt-lr-sweep", "1e-4", "--no-adapt"], "cannot go with --no-adapt"),
+      (["--adapt-lr-sweep", "1e-3", "0"], "every step must be positive"),
+      (["--adapt-lr-sweep", "1e-3", "1e-3"], "steps repeat")):
+    assert evaluate_cli.main([*base, *extra]) == 2, extra
+    assert message in capsys.readouterr().err, extra
+  assert evaluate_cli.main(["--policy", "heuristic", "--adapt-lr-sweep", "1e-4", "--out", str(tmp_path / "h")]) == 2
+  assert "do not adapt" in capsys.readouterr().err
+  assert not (tmp_path / "e").exists() and not (tmp_path / "h").exists()
 
 
 def test_batch_gives_same_results_as_one_by_one(tmp_path):
