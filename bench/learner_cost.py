@@ -8,6 +8,9 @@ do not).
       (H100 SXM: dense bf16 989 TFLOP/s, HBM3 3.35 TB/s)
   --act SCENES: the acting program instead (Q + mask forward on every rotation, UCB, argmax), as
   bench/learner_speed.py times it.
+  python bench/learner_cost.py --chunk PRESET [--pad-acting]: the distinct convolutions of that
+  preset's whole training chunk (train.py's program; lowered only, no costs: it holds loops);
+  --pad-acting with TrainConfig.pad_acting_to_batch.
 """
 
 import argparse
@@ -62,7 +65,11 @@ def main():
   p.add_argument("--act", type=int, default=0, help="scenes for the acting program (0: the update)")
   p.add_argument("--peak-tflops", type=float, default=989.0)
   p.add_argument("--peak-tbps", type=float, default=3.35)
+  p.add_argument("--chunk", default="", metavar="PRESET", help="count the training chunk's convolutions")
+  p.add_argument("--pad-acting", action="store_true", help="--chunk with pad_acting_to_batch")
   args = p.parse_args()
+  if args.chunk:
+    return chunk_convolutions(args.chunk, args.pad_acting)
   if args.act and args.seeds > 1:
     p.error("--act measures one learner's acting program; leave --seeds at 1")
   b, n = args.batch, args.size
@@ -99,6 +106,20 @@ def main():
        convolutions=n_convs, distinct_convolutions=distinct_convolutions(text), conv_io_gbytes=io_bytes / 1e9,
        conv_io_floor_ms=io_bytes / (args.peak_tbps * 1e12) * 1e3,
        peaks=f"{args.peak_tflops} TFLOP/s, {args.peak_tbps} TB/s")
+
+
+def chunk_convolutions(preset: str, pad_acting: bool):
+  from mjxsort import presets, replay as rp
+  from mjxsort.training import make_train
+  config = presets.with_overrides(presets.get(preset), dict(train=dict(pad_acting_to_batch=pad_acting)))
+  _, agent, init, run_chunk = make_train(config)
+  state = jax.eval_shape(init, jax.random.PRNGKey(0))
+  text = jax.jit(run_chunk).lower(state, 2).as_text()
+  update = jax.jit(agent.update).lower(state.learner, jax.eval_shape(
+      lambda r: rp.sample(config.replay, r, jax.random.PRNGKey(0)), state.replay)).as_text()
+  emit(bench="chunk_convolutions", preset=preset, pad_acting_to_batch=pad_acting, backend=jax.default_backend(),
+       n_envs=config.train.n_envs, batch=config.replay.batch_size, size=config.env.heightmap_size,
+       distinct_convolutions=distinct_convolutions(text), update_distinct_convolutions=distinct_convolutions(update))
 
 
 if __name__ == "__main__":

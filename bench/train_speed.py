@@ -2,7 +2,9 @@
 and with --breakdown the time of each part of an iteration measured on its own.
 
   python bench/train_speed.py [--n-envs 1,16,64] [--updates 1] [--chunk 50] [--dtype float32] [--breakdown]
-                              [--preset thesis|fast|tiny] [--profile DIR]
+                              [--preset thesis|fast|tiny] [--profile DIR] [--pad-acting]
+  (--pad-acting: TrainConfig.pad_acting_to_batch; compare compile_s in separate processes, since
+  XLA keeps the autotuning results of one compilation for the next in the same process)
 """
 
 import argparse
@@ -33,6 +35,7 @@ def main():
   p.add_argument("--chunk", type=int, default=50)
   p.add_argument("--dtype", default="float32")
   p.add_argument("--preset", default="thesis")
+  p.add_argument("--pad-acting", action="store_true", help="acting padded to the update's batch")
   p.add_argument("--breakdown", action="store_true", help="also time acting, physics, heightmap, replay and update apart")
   p.add_argument("--profile", default="", metavar="DIR",
                  help="also trace one chunk per configuration into DIR/envsN and print the device time "
@@ -45,7 +48,7 @@ def main():
         env=dict(ray_rows_per_chunk=rows), net=dict(compute_dtype=args.dtype),
         explore=dict(learning_starts=0),
         train=dict(n_envs=n_envs, updates_per_iteration=args.updates, chunk_iterations=args.chunk,
-                   reset_pool_size=max(64, n_envs))))
+                   reset_pool_size=max(64, n_envs), pad_acting_to_batch=args.pad_acting)))
     env, agent, init, run_chunk = make_train(config)
     state = jax.jit(init)(jax.random.PRNGKey(0))
     t0 = time.perf_counter()
@@ -63,6 +66,7 @@ def main():
     per_chunk = time.perf_counter() - t0
     per_it = per_chunk / args.chunk
     emit(bench="train_speed", n_envs=n_envs, updates_per_iteration=args.updates, dtype=args.dtype,
+         preset=args.preset, pad_acting_to_batch=args.pad_acting,
          iteration_ms=per_it * 1e3, pushes_per_s=n_envs / per_it, updates_per_s=args.updates / per_it,
          compile_s=compile_s, updates_in_chunk=float(m["updates"]))
     if args.profile:

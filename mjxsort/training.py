@@ -47,6 +47,11 @@ class TrainConfig:
   n_seeds: int = 1
   """Independent runs trained side by side in one program (vmapped), with seeds seed, seed + 1,
   ...; each equals the single run of its seed. Runs on one device."""
+  pad_acting_to_batch: bool = False
+  """Run acting's Q and mask forward on the n_envs maps padded with empty ones to the replay batch
+  size (when n_envs is smaller): acting's convolutions then have the update's shapes, and XLA's GPU
+  autotuner, which times each distinct convolution of a program once, has fewer to time. The same
+  actions (the nets treat every map on its own); costs forward passes on the padding."""
 
   def __post_init__(self):
     for name in ("iterations", "n_envs", "updates_per_iteration", "chunk_iterations",
@@ -91,6 +96,17 @@ class RunConfig:
                      replay=build(ReplayConfig, d.get("replay", {})),
                      explore=build(ExploreConfig, d.get("explore", {})),
                      train=build(TrainConfig, d.get("train", {})))
+
+
+def padded_forward(fn, rows: int, *args):
+  """fn(*args) with every arg padded with zeros (empty maps) to `rows` along its leading axis (if
+  it has fewer), the result cut back. For nets without batch statistics this equals fn(*args); it
+  gives the forward pass the shapes of another batch."""
+  n = args[0].shape[0]
+  if rows <= n:
+    return fn(*args)
+  pad = lambda x: jnp.concatenate([x, jnp.zeros((rows - n,) + x.shape[1:], x.dtype)])
+  return fn(*map(pad, args))[:n]
 
 
 @struct.dataclass
@@ -139,6 +155,7 @@ def make_train(config: RunConfig, mesh=None):
   size = config.env.heightmap_size
   k_rot = config.env.n_rotations
   n_envs = tc.n_envs
+  act_rows = rc.batch_size if tc.pad_acting_to_batch else n_envs
 
   def init(key) -> TrainState:
     key, k_learner, k_env = jax.random.split(key, 3)
@@ -155,7 +172,8 @@ def make_train(config: RunConfig, mesh=None):
     obs = ts.env_state.obs
     t = ts.iteration + 1
     k_rand, k_coin = jax.random.split(key)
-    q = agent.masked_q_maps(ts.learner, obs)
+    q = padded_forward(lambda o: agent.masked_q_maps(ts.learner, sharding.constrain_leading(mesh, o)),
+                       act_rows, obs)
     greedy = jax.vmap(exploration.ucb_action, (0, None, None, None))(q, ts.ucb_counts, t, ex.ucb_c)
     rand = jax.vmap(lambda h, k: exploration.random_action(ex, h, k_rot, k))(
         obs, jax.random.split(k_rand, n_envs))
@@ -193,7 +211,8 @@ def make_train(config: RunConfig, mesh=None):
           ts.env_state, action, pool_index)
     changed = transition.metrics["changed"]
     if config.agent.target == "none":
-      label = agent.stored_label(ts.learner, transition.reward, transition.obs, changed, transition.terminal)
+      label = padded_forward(lambda *a: agent.stored_label(ts.learner, *a), act_rows,
+                             transition.reward, transition.obs, changed, transition.terminal)
     else:
       label = jnp.zeros(n_envs, jnp.float32)
     with jax.named_scope("replay_add"):

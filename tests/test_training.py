@@ -282,3 +282,39 @@ def test_every_preset_is_a_valid_config_that_survives_its_json():
     assert RunConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config, name
   with pytest.raises(ValueError, match="unknown preset 'fastest'"):
     presets.get("fastest")
+
+
+def test_acting_padded_to_the_batch_acts_alike_with_the_update_shapes():
+  """--pad-acting-to-batch: the forward on n_envs maps padded with empty ones to the batch gives
+  each map the Q-maps it gets alone (the nets have no batch statistics), and the training chunk
+  then has no convolution shape that the update lacks (fewer for XLA's GPU autotuner to time)."""
+  import re
+  from mjxsort import replay as rp
+  from mjxsort.training import padded_forward
+  config = small_config()
+  n, batch = config.env.heightmap_size, config.replay.batch_size
+  _, agent, init, _ = make_train(config)
+  learner = jax.jit(agent.init, static_argnums=1)(jax.random.PRNGKey(0), n)
+  obs = np.zeros((2, n, n), np.float32)
+  obs[0, 5:10, 5:10] = 0.04  # a cube
+  obs[1, 12:16, 3:14] = 0.02  # a cuboid
+  q = jax.jit(lambda o: agent.masked_q_maps(learner, o))
+  padded = jax.jit(lambda o: padded_forward(q, batch, o))(obs)
+  assert batch > 2 and padded.shape == (2, n, n, config.env.n_rotations)
+  # what fills the padding does not reach the scenes' maps, bit for bit
+  noise = np.random.default_rng(0).uniform(0, 0.05, (batch - 2, n, n)).astype(np.float32)
+  np.testing.assert_array_equal(padded, q(np.concatenate([obs, noise]))[:2])
+  # and each map gets what it gets alone, up to the rounding of another batch size (1e-5 here)
+  for i in range(2):
+    np.testing.assert_allclose(padded[i], q(obs[i:i + 1])[0], rtol=0, atol=1e-4 * np.abs(padded).max())
+  shapes = lambda text: set(re.findall(r"stablehlo\.convolution\(%[^,]+, %[^)]+\)(.*)", text))
+  state = jax.eval_shape(init, jax.random.PRNGKey(0))  # shapes only: the programs are lowered, not run
+  sample = jax.eval_shape(lambda r: rp.sample(config.replay, r, jax.random.PRNGKey(1)), state.replay)
+  update = shapes(jax.jit(agent.update).lower(state.learner, sample).as_text())
+  chunk = {}
+  for pad in (False, True):
+    _, _, _, chunk_fn = make_train(presets.with_overrides(config, dict(train=dict(pad_acting_to_batch=pad))))
+    chunk[pad] = shapes(jax.jit(chunk_fn).lower(state, 2).as_text())
+  assert chunk[True] == update
+  assert chunk[False] > update  # acting's own shapes at n_envs = 2
+
