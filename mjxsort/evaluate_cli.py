@@ -115,7 +115,7 @@ def main(argv=None):
                           for lr, d, r in rows],
                    policy=policy, scenes=args.scenes, adapt_optimizer=eval_config.adapt_optimizer), f, indent=1)
   with open(os.path.join(out, "results.md"), "w") as f:
-    f.write(f"# Test-step sweep of {policy} on {args.scenes} ({eval_config.adapt_optimizer} steps)\n\n{table}\n")
+    f.write(f"# Test-step sweep of {policy} on {args.scenes} (--adapt-optimizer {eval_config.adapt_optimizer})\n\n{table}\n")
   print(f"\n{table}\n\nwrote {out}/results.md and results.json (each step in its own directory)")
   return 0
 
