@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p   -> one JSONL file per bench (+ the heuristic's results)
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|k   -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
 #   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
 #   p: profiles of the `fast` preset: its update alone (per kernel; also timed with the joint s/s'
 #      forward and at batch 128) and its whole training step (per part: act, env_step/physics,
 #      env_step/heightmap, replay, update)
+#   k: the `fast` chunk's cold compile time as it is and with --pad-acting (acting with the update's
+#      convolution shapes), each in its own process with no compilation cache
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p}
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|k}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|k}
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -22,6 +24,13 @@ heuristic() {
   cp /tmp/heuristic-eval/results.json "$out/heuristic_results.json" 2>/dev/null
   cp /tmp/heuristic-eval/results.md "$out/heuristic_results.md" 2>/dev/null
 }
+if [ "$part" = k ]; then
+  for pad in "" --pad-acting; do
+    run 290 "train_fast_compile${pad}" env -u JAX_COMPILATION_CACHE_DIR python3 bench/train_speed.py \
+      --preset fast --n-envs 16 --updates 4 --dtype bfloat16 --chunk 20 $pad
+  done
+  exit 0
+fi
 if [ "$part" = p ]; then
   run 190 learner_64_profile python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act 16 \
     --next-forward separate,joint --profile /tmp/profile-learner-64
