@@ -49,11 +49,15 @@ def conv_io_bytes(stablehlo_text: str) -> tuple[int, int]:
   return len(convs), sum(_tensor_bytes(t) for conv in convs for t in conv)
 
 
+def convolution_signatures(stablehlo_text: str) -> set[str]:
+  """The distinct convolutions of a program: each one's window, dimensions, dtypes and shapes."""
+  return set(re.findall(r"stablehlo\.convolution\(%[^,]+, %[^)]+\)(.*)", stablehlo_text))
+
+
 def distinct_convolutions(stablehlo_text: str) -> int:
   """Convolutions that differ in shapes, dtypes or window: XLA's GPU autotuner times candidate
   kernels once per distinct one in a compilation, so this counts its work."""
-  ops = re.findall(r"stablehlo\.convolution\(%[^,]+, %[^)]+\)(.*)", stablehlo_text)
-  return len(set(ops))
+  return len(convolution_signatures(stablehlo_text))
 
 
 def main():

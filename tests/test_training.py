@@ -288,7 +288,8 @@ def test_acting_padded_to_the_batch_acts_alike_with_the_update_shapes():
   """--pad-acting-to-batch: the forward on n_envs maps padded with empty ones to the batch gives
   each map the Q-maps it gets alone (the nets have no batch statistics), and the training chunk
   then has no convolution shape that the update lacks (fewer for XLA's GPU autotuner to time)."""
-  import re
+  sys.path.insert(0, os.path.join(ROOT, "bench"))
+  from learner_cost import convolution_signatures as shapes
   from mjxsort import replay as rp
   from mjxsort.training import padded_forward
   config = small_config()
@@ -307,7 +308,6 @@ def test_acting_padded_to_the_batch_acts_alike_with_the_update_shapes():
   # and each map gets what it gets alone, up to the rounding of another batch size (1e-5 here)
   for i in range(2):
     np.testing.assert_allclose(padded[i], q(obs[i:i + 1])[0], rtol=0, atol=1e-4 * np.abs(padded).max())
-  shapes = lambda text: set(re.findall(r"stablehlo\.convolution\(%[^,]+, %[^)]+\)(.*)", text))
   state = jax.eval_shape(init, jax.random.PRNGKey(0))  # shapes only: the programs are lowered, not run
   sample = jax.eval_shape(lambda r: rp.sample(config.replay, r, jax.random.PRNGKey(1)), state.replay)
   update = shapes(jax.jit(agent.update).lower(state.learner, sample).as_text())
