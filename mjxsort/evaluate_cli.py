@@ -238,10 +238,12 @@ def _announce(policy, scenes, kind, eval_config, env_config, scene_list):
         f"on {backend}{adapt}",
         file=sys.stderr)
   if backend == "cpu" and kind == "checkpoint" and env_config.heightmap_size >= 64:
-    # measured: one scene of checkpoints/best (64 x 64, six objects) with adaptation, 64 pushes in
-    # 39 s on a 2-core CPU after compiling; the scenes of a batch cost about as much each
+    # measured on a 2-core CPU: one scene of checkpoints/best (64 x 64, six objects) with
+    # adaptation, 64 pushes in 39 s after compiling; the 40-scene validation set did not finish in
+    # 2 h 30 min (a batch runs until its longest scene has ended, computing every scene's step)
     print("note: on a CPU a full-size network takes about 0.6 s per push and scene at 64 x 64 "
-          "with adaptation (2 cores): a 40-scene set takes an hour or more; a GPU takes minutes",
+          "with adaptation (2 cores) and the batch runs until its longest scene ends: a 40-scene "
+          "set takes hours (2 h 30 min were not enough on 2 cores); a GPU takes minutes",
           file=sys.stderr)
 
 
