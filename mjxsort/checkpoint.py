@@ -52,7 +52,13 @@ def side_by_side_seed_dirs(run_dir: str) -> list[str]:
   if not os.path.isfile(path):
     return []
   with open(path) as f:
-    train = json.load(f).get("train", {})
+    try:
+      config = json.load(f)
+    except ValueError as e:
+      raise CheckpointError(f"{path}: not valid JSON: {e}") from None
+  train = config.get("train", {}) if isinstance(config, dict) else None
+  if not isinstance(train, dict):
+    raise CheckpointError(f"{path}: expected a run configuration (an object with a 'train' object)")
   n = train.get("n_seeds", 1)
   return seed_dirs(run_dir, train.get("seed", 0), n) if n > 1 else []
 

@@ -383,3 +383,15 @@ def test_adaptation_keeps_the_thesis_optimizers_state_through_the_episode():
 def test_adaptation_optimizer_is_checked():
   with pytest.raises(ValueError, match="adapt_optimizer"):
     EvalConfig(adapt_optimizer="adam")
+
+
+def test_a_malformed_run_config_is_named_in_the_error(tmp_path):
+  from mjxsort import checkpoint
+  run = tmp_path / "run"
+  run.mkdir()
+  for text, message in (("x", "not valid JSON"), ("[1]", "expected a run configuration"),
+                        ('{"train": 3}', "expected a run configuration")):
+    (run / "config.json").write_text(text)
+    with pytest.raises(checkpoint.CheckpointError, match=f"{run / 'config.json'}: {message}"):
+      checkpoint.side_by_side_seed_dirs(str(run))
+    assert (run / "config.json").read_text() == text
