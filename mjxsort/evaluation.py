@@ -1,7 +1,7 @@
 """Batched evaluation on a scene set with the thesis' test protocol and metrics.
 
-Every scene runs in parallel (vmap) under the training episode rules, with greedy masked actions,
-no exploration. Test-time adaptation (thesis / VPG, `mjxsort.adaptation`): after every push, one
+Scenes run in parallel (vmap; in batches of `EvalConfig.scenes_at_once`, one after another) under
+the training episode rules, with greedy masked actions, no exploration. Test-time adaptation (thesis / VPG, `mjxsort.adaptation`): after every push, one
 gradient step on that push for a per-scene copy of the weights (vmapped), which starts from the
 checkpoint for every scene.
 """
@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.sharding import NamedSharding, PartitionSpec
 
 from mjxsort import checkpoint, policies, scenes as sc, sharding
 from mjxsort.adaptation import ADAPT_OPTIMIZERS, Adapter
@@ -47,6 +48,11 @@ class EvalConfig:
   """Heightmaps kept per episode for the picture strips."""
   n_devices: int = 0
   """Local devices the scenes are split over; 0: all (the scene list is padded to a multiple)."""
+  scenes_at_once: int = 0
+  """Scenes each device steps together (vmapped); the scene set runs in batches of this size, one
+  batch after another. 0: all at once, except on a CPU with adaptation: 1 there, since a batch's
+  per-scene weight copies make grouped convolutions, slow on XLA's CPU (0.48 s per push alone,
+  1.36 s per push and scene in a batch of 16), and a batch runs until its longest scene ends."""
 
   def __post_init__(self):
     if self.adapt_learning_rate <= 0:
@@ -56,10 +62,20 @@ class EvalConfig:
                        f"got {self.adapt_optimizer!r}")
     if self.n_devices < 0:
       raise ValueError(f"EvalConfig.n_devices must be >= 0, got {self.n_devices}")
+    if self.scenes_at_once < 0:
+      raise ValueError(f"EvalConfig.scenes_at_once must be >= 0, got {self.scenes_at_once}")
 
 
 def max_episode_steps(config: EnvConfig, n_objects: int) -> int:
   return config.base_step_limit + config.step_limit_per_sorted * n_objects
+
+
+def scenes_at_once(eval_config: EvalConfig, kind: str, n_scenes: int) -> int:
+  """Scenes one device steps together (EvalConfig.scenes_at_once, resolved)."""
+  if eval_config.scenes_at_once:
+    return min(eval_config.scenes_at_once, n_scenes)
+  per_scene_weights = kind == "checkpoint" and eval_config.adapt
+  return 1 if per_scene_weights and jax.default_backend() == "cpu" else n_scenes
 
 
 def env_for_scenes(base: EnvConfig, scene_list) -> BinSortEnv:
@@ -99,20 +115,24 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
   n_scenes = specs.pos.shape[0]
   ids = jnp.arange(n_scenes) if scene_ids is None else jnp.asarray(scene_ids)
   n_dev = sharding.check_visible(eval_config.n_devices)
-  # pad with copies of the first scene so that every device runs as many scenes, then drop them
-  padded = -n_scenes % n_dev
+  # batches of n_dev x scenes_at_once scenes, each split over the devices; pad with copies of the
+  # first scene so that every batch is full, then drop them
+  per_device = min(scenes_at_once(eval_config, kind, n_scenes), -(-n_scenes // n_dev))
+  batch = n_dev * per_device
+  padded = -n_scenes % batch
   take = jnp.concatenate([jnp.arange(n_scenes), jnp.zeros(padded, jnp.int32)])
-  specs, ids = jax.tree.map(lambda x: x[take], (specs, ids))
-  split = sharding.scene_sharded(sharding.make_mesh(n_dev))
-  specs, ids = jax.device_put((specs, ids), split)
+  specs, ids = jax.tree.map(lambda x: x[take].reshape((-1, batch) + x.shape[1:]), (specs, ids))
+  mesh = sharding.make_mesh(n_dev)
+  specs, ids = jax.device_put((specs, ids), NamedSharding(mesh, PartitionSpec(None, sharding.SCENE_AXIS)))
   program = episode_program(env.config, kind, eval_config, run)
   out = program(specs, ids, (q_params, mask_params), jnp.float32(eval_config.adapt_learning_rate))
-  return jax.tree.map(lambda x: np.asarray(x)[:n_scenes], out)
+  return jax.tree.map(lambda x: np.asarray(x).reshape((-1,) + x.shape[2:])[:n_scenes], out)
 
 
 def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, run: RunConfig | None = None):
-  """The jitted evaluation of a batch of scenes: (specs, scene_ids, (q_params, mask_params),
-  adapt_learning_rate) -> traces. The weights and the adaptation step size are arguments, not
+  """The jitted evaluation of batches of scenes, one after another: (specs, scene_ids, (q_params,
+  mask_params), adapt_learning_rate) -> traces, specs and ids with axes (batch, scene in batch).
+  The weights and the adaptation step size are arguments, not
   constants of the program, so every policy of one configuration (the seeds of a run) and every
   step size of a sweep run the same compiled program (eval_config.adapt_learning_rate is unused)."""
   return _episode_program(env_config, kind, dataclasses.replace(eval_config, adapt_learning_rate=1.0), run)
@@ -186,7 +206,8 @@ def _episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, 
                 steps=final.step_count, frames=frames, initial_active=state.active,
                 adapt_delta=jnp.asarray(delta, jnp.float32))
 
-  return jax.jit(jax.vmap(one_scene, in_axes=(0, 0, None, None)))
+  batch = jax.vmap(one_scene, in_axes=(0, 0, None, None))
+  return jax.jit(lambda specs, ids, params, lr: jax.lax.map(lambda b: batch(b[0], b[1], params, lr), (specs, ids)))
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:

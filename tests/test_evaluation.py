@@ -140,9 +140,19 @@ def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_chec
                 for i in range(2)]  # nothing starts inside its goal region
   env = ev.env_for_scenes(run.env, scene_list)
   specs = sc.batch_specs(scene_list, env.config)
+  # on a CPU an adapting evaluation steps one scene at a time (the tests run on a CPU)
+  assert ev.scenes_at_once(EvalConfig(adapt=True), "checkpoint", 2) == 1
+  assert ev.scenes_at_once(EvalConfig(adapt=False), "checkpoint", 2) == 2
   adapted = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=True), run, q, mask)
   frozen = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, q, mask)
   assert np.all(adapted["adapt_delta"] > 0)
+  # both in one batch: every scene in its own place, so its first push is the one it makes alone;
+  # later pushes may part after a float flip (padding a batch: tests/test_sharding.py)
+  pairs = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=True, scenes_at_once=2), run, q, mask)
+  assert pairs["valid"].shape == adapted["valid"].shape
+  np.testing.assert_array_equal(pairs["action"][:, 0], adapted["action"][:, 0])
+  np.testing.assert_allclose(pairs["q"][:, 0], adapted["q"][:, 0], rtol=1e-4, atol=1e-5)
+  assert np.all(pairs["adapt_delta"] > 0)
   # ten times the step size (the thesis' 1e-4 is the default), the same compiled program
   larger = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=True, adapt_learning_rate=1e-3),
                            run, q, mask)
