@@ -241,13 +241,17 @@ def _announce(policy, scenes, kind, eval_config, env_config, scene_list):
         f"on {backend}{adapt}{batches}",
         file=sys.stderr)
   if backend == "cpu" and kind == "checkpoint" and env_config.heightmap_size >= 64:
-    # measured on a 2-core CPU: one scene of checkpoints/best (64 x 64, six objects) with
-    # adaptation, 64 pushes in 39 s after compiling; the 40-scene validation set did not finish in
-    # 2 h 30 min (a batch runs until its longest scene has ended, computing every scene's step)
-    print("note: on a CPU a full-size network takes about 0.6 s per push and scene at 64 x 64 "
-          "with adaptation (2 cores) and the batch runs until its longest scene ends: a 40-scene "
-          "set takes hours (2 h 30 min were not enough on 2 cores); a GPU takes minutes",
-          file=sys.stderr)
+    if at_once == 1:
+      # measured on a 2-core CPU: checkpoints/best (64 x 64, six objects) with adaptation on the
+      # 40 validation scenes, one at a time: 2,892 pushes in 27 min with compilation
+      print("note: on a CPU a full-size network takes about 0.5 s per push at 64 x 64 with "
+            "adaptation (2 cores), one scene after another: a 40-scene set of six objects takes "
+            "about half an hour (27 min for 2,892 pushes); a GPU takes minutes", file=sys.stderr)
+    else:
+      # with per-scene weights in a batch, 1.36 s per push and scene at 16 scenes (0.48 s alone)
+      print("note: on a CPU a full-size network in a batch of scenes is slow: the batch runs "
+            "until its longest scene ends, computing every scene's step; a GPU takes minutes",
+            file=sys.stderr)
 
 
 def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:

@@ -167,6 +167,7 @@ def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_chec
   r = _evaluate(["--policy", str(tiny_checkpoint), "--scenes", str(scene_file), "--out", str(out),
                  "--adapt-lr-sweep", "1e-4", "1e-3"])
   assert r.returncode == 0, r.stderr
+  assert "test step: training 0.0001, 1 scene at a time" in r.stderr
   for lr, direct in ((1e-4, adapted), (1e-3, larger)):
     step_dir = out / f"adapt-lr-{lr:g}"
     assert json.loads((step_dir / "results.json").read_text())["eval"]["adapt_learning_rate"] == lr
