@@ -309,10 +309,12 @@ def test_policies_of_one_configuration_run_one_compiled_program(tiny_checkpoint)
   specs = sc.batch_specs(scene_list, env.config)
   program = ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=False), run)
   other_q = jax.tree.map(lambda x: -x, q)  # another policy of the same configuration
-  ids = np.arange(2)
+  # the program's layout: (batch, scene in batch); without adaptation both scenes in one batch
+  specs_in, ids = jax.tree.map(lambda x: np.asarray(x)[None], specs), np.arange(2)[None]
   # the weights are arguments of the program, not constants baked into it
   lr = np.float32(1e-4)
-  assert program.lower(specs, ids, (q, mask), lr).as_text() == program.lower(specs, ids, (other_q, mask), lr).as_text()
+  assert (program.lower(specs_in, ids, (q, mask), lr).as_text()
+          == program.lower(specs_in, ids, (other_q, mask), lr).as_text())
   a = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, q, mask)
   b = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, other_q, mask)
   assert ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=False), run) is program
