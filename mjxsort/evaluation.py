@@ -1,9 +1,9 @@
 """Batched evaluation on a scene set with the thesis' test protocol and metrics.
 
 Scenes run in parallel (vmap; in batches of `EvalConfig.scenes_at_once`, one after another) under
-the training episode rules, with greedy masked actions, no exploration. Test-time adaptation (thesis / VPG, `mjxsort.adaptation`): after every push, one
-gradient step on that push for a per-scene copy of the weights (vmapped), which starts from the
-checkpoint for every scene.
+the training episode rules, with greedy masked actions, no exploration. Test-time adaptation
+(thesis / VPG, `mjxsort.adaptation`): after every push, one gradient step on that push for a
+per-scene copy of the weights (vmapped), which starts from the checkpoint for every scene.
 """
 
 from __future__ import annotations
@@ -132,9 +132,9 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
 def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, run: RunConfig | None = None):
   """The jitted evaluation of batches of scenes, one after another: (specs, scene_ids, (q_params,
   mask_params), adapt_learning_rate) -> traces, specs and ids with axes (batch, scene in batch).
-  The weights and the adaptation step size are arguments, not
-  constants of the program, so every policy of one configuration (the seeds of a run) and every
-  step size of a sweep run the same compiled program (eval_config.adapt_learning_rate is unused)."""
+  The weights and the adaptation step size are arguments, not constants of the program, so every
+  policy of one configuration (the seeds of a run) and every step size of a sweep run the same
+  compiled program (eval_config.adapt_learning_rate is unused)."""
   return _episode_program(env_config, kind, dataclasses.replace(eval_config, adapt_learning_rate=1.0), run)
 
 
