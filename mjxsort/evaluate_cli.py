@@ -227,15 +227,15 @@ def _seeds_table(results: dict, summary: dict) -> str:
 def _announce(policy, scenes, kind, eval_config, env_config, scene_list):
   """What is about to run, on stderr: the batch is one program with no output until it ends."""
   import jax
-  from mjxsort import sharding
-  from mjxsort.evaluation import max_episode_steps, scenes_at_once
+  from mjxsort.evaluation import max_episode_steps, scene_batch
   adapt = ""
   if kind == "checkpoint":
     adapt = (f", test step: {eval_config.adapt_optimizer} {eval_config.adapt_learning_rate:g}"
              if eval_config.adapt else ", no adaptation")
   backend = jax.default_backend()
   most = max_episode_steps(env_config, max(len(s.objects) for s in scene_list))
-  at_once = scenes_at_once(eval_config, kind, len(scene_list)) * sharding.check_visible(eval_config.n_devices)
+  n_dev, per_device = scene_batch(eval_config, kind, len(scene_list))
+  at_once = n_dev * per_device
   batches = f", {at_once} scene{'s' * (at_once > 1)} at a time" if at_once < len(scene_list) else ""
   print(f"evaluating {policy} on {scenes}: {len(scene_list)} scenes, at most {most} pushes each, "
         f"on {backend}{adapt}{batches}",

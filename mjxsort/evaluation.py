@@ -78,6 +78,13 @@ def scenes_at_once(eval_config: EvalConfig, kind: str, n_scenes: int) -> int:
   return 1 if per_scene_weights and jax.default_backend() == "cpu" else n_scenes
 
 
+def scene_batch(eval_config: EvalConfig, kind: str, n_scenes: int) -> tuple[int, int]:
+  """(devices, scenes per device) of one batch of `run_episodes`: scenes_at_once per device, but
+  no more than the devices need to hold every scene once."""
+  n_dev = sharding.check_visible(eval_config.n_devices)
+  return n_dev, min(scenes_at_once(eval_config, kind, n_scenes), -(-n_scenes // n_dev))
+
+
 def env_for_scenes(base: EnvConfig, scene_list) -> BinSortEnv:
   n_cubes, n_cuboids = sc.slots_needed(scene_list)
   return BinSortEnv(dataclasses.replace(base, n_cubes=max(n_cubes, 0), n_cuboids=max(n_cuboids, 0)))
@@ -114,10 +121,9 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
   scene gives the same result in any batch."""
   n_scenes = specs.pos.shape[0]
   ids = jnp.arange(n_scenes) if scene_ids is None else jnp.asarray(scene_ids)
-  n_dev = sharding.check_visible(eval_config.n_devices)
-  # batches of n_dev x scenes_at_once scenes, each split over the devices; pad with copies of the
+  # batches of n_dev x per_device scenes, each split over the devices; pad with copies of the
   # first scene so that every batch is full, then drop them
-  per_device = min(scenes_at_once(eval_config, kind, n_scenes), -(-n_scenes // n_dev))
+  n_dev, per_device = scene_batch(eval_config, kind, n_scenes)
   batch = n_dev * per_device
   padded = -n_scenes % batch
   take = jnp.concatenate([jnp.arange(n_scenes), jnp.zeros(padded, jnp.int32)])

@@ -143,6 +143,7 @@ def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_chec
   # on a CPU an adapting evaluation steps one scene at a time (the tests run on a CPU)
   assert ev.scenes_at_once(EvalConfig(adapt=True), "checkpoint", 2) == 1
   assert ev.scenes_at_once(EvalConfig(adapt=False), "checkpoint", 2) == 2
+  assert ev.scene_batch(EvalConfig(scenes_at_once=5), "heuristic", 3) == (1, 3)
   adapted = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=True), run, q, mask)
   frozen = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, q, mask)
   assert np.all(adapted["adapt_delta"] > 0)

@@ -50,6 +50,10 @@ scene_list = [sc.Scene(s.name, s.objects[:1] + s.objects[3:4], s.subset)
               for s in sc.load_scenes("protocol") if s.subset == "training"][:3]
 env = ev.env_for_scenes(cfg.env, scene_list)
 specs = sc.batch_specs(scene_list, env.config)
+# a batch holds devices x scenes per device, no more per device than every scene once needs
+results["batch"] = [ev.scene_batch(ev.EvalConfig(n_devices=4), "heuristic", 3),
+                    ev.scene_batch(ev.EvalConfig(n_devices=4, scenes_at_once=2), "heuristic", 10),
+                    ev.scene_batch(ev.EvalConfig(n_devices=4, scenes_at_once=5), "heuristic", 10)]
 for n in (1, 4):
   traces = ev.run_episodes(env, specs, "heuristic", ev.EvalConfig(n_devices=n))
   results[f"eval{n}"] = dict(sorted=traces["sorted"].tolist(), steps=traces["steps"].tolist(),
@@ -78,6 +82,7 @@ def test_one_and_four_devices_agree():
   assert lines, r.stdout[-2000:] + r.stderr[-2000:]
   out = json.loads(lines[-1][len("RESULT "):])
   one, four = out["1"], out["4"]
+  assert out["batch"] == [[4, 1], [4, 2], [4, 3]]  # 10 scenes over 4 devices: 3 each at most
   assert four["obs_devices"] == 4 and one["obs_devices"] == 1
   assert one["metrics"]["updates"] == four["metrics"]["updates"] > 0
   for k in ("pushes", "changes", "episodes", "sorted"):
