@@ -82,6 +82,8 @@ class RunConfig:
   @staticmethod
   def from_dict(d: dict) -> "RunConfig":
     def build(cls, values):
+      if not isinstance(values, dict):
+        raise ValueError(f"{cls.__name__}: expected an object of fields, got {values!r}")
       fields = {f.name: f for f in dataclasses.fields(cls)}
       unknown = set(values) - set(fields)
       if unknown:
@@ -89,13 +91,45 @@ class RunConfig:
       out = {}
       for k, v in values.items():
         default = fields[k].default
-        out[k] = tuple(v) if isinstance(default, tuple) and v is not None else v
+        if not _matches_default_type(default, v):
+          raise ValueError(f"{cls.__name__}.{k}: expected {_type_name(default)}, got {v!r}")
+        out[k] = tuple(v) if isinstance(default, tuple) else v
       return cls(**out)
     return RunConfig(env=build(EnvConfig, d.get("env", {})), net=build(NetConfig, d.get("net", {})),
                      agent=build(AgentConfig, d.get("agent", {})),
                      replay=build(ReplayConfig, d.get("replay", {})),
                      explore=build(ExploreConfig, d.get("explore", {})),
                      train=build(TrainConfig, d.get("train", {})))
+
+
+def _is_number(v) -> bool:
+  return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _matches_default_type(default, v) -> bool:
+  """Whether a config.json value has the type of the field's default (every config field's
+  default has its annotated type; None defaults take a string or None; floats take integers)."""
+  if default is None:
+    return v is None or isinstance(v, str)
+  if isinstance(default, bool):
+    return isinstance(v, bool)
+  if isinstance(default, int):
+    return isinstance(v, int) and not isinstance(v, bool)
+  if isinstance(default, float):
+    return _is_number(v)
+  if isinstance(default, tuple):
+    return isinstance(v, (list, tuple)) and len(v) == len(default) and all(
+        _matches_default_type(d, x) for d, x in zip(default, v))
+  return isinstance(v, type(default))
+
+
+def _type_name(default) -> str:
+  if default is None:
+    return "a string or null"
+  if isinstance(default, tuple):
+    return f"a list of {len(default)} " + {int: "integers", float: "numbers"}.get(type(default[0]), "values")
+  return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(
+      type(default), type(default).__name__)
 
 
 def padded_forward(fn, rows: int, *args):

@@ -3,6 +3,7 @@
 import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -12,6 +13,7 @@ import pytest
 
 from mjxsort import evaluation as ev, presets, scenes as sc
 from mjxsort.evaluation import EvalConfig
+from mjxsort.training import RunConfig
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY_ENV_FLAGS = ["--env-heightmap-size", "32", "--env-n-rotations", "4", "--env-timestep", "0.01",
@@ -397,6 +399,21 @@ def test_adaptation_keeps_the_thesis_optimizers_state_through_the_episode():
 def test_adaptation_optimizer_is_checked():
   with pytest.raises(ValueError, match="adapt_optimizer"):
     EvalConfig(adapt_optimizer="adam")
+
+
+def test_a_config_field_of_the_wrong_type_is_named_in_the_error(tmp_path):
+  from mjxsort import checkpoint
+  run = tmp_path / "run"
+  run.mkdir()
+  for config, message in (({"env": {"heightmap_size": "x"}}, "EnvConfig.heightmap_size: expected an integer, got 'x'"),
+                          ({"train": {"n_envs": True}}, "TrainConfig.n_envs: expected an integer, got True"),
+                          ({"agent": {"gamma": "0.9"}}, "AgentConfig.gamma: expected a number, got '0.9'"),
+                          ({"net": {"q_channels": [8, 16]}}, "NetConfig.q_channels: expected a list of 3 integers"),
+                          ({"replay": 3}, "ReplayConfig: expected an object of fields, got 3")):
+    (run / "config.json").write_text(json.dumps(config))
+    with pytest.raises(checkpoint.CheckpointError, match=re.escape(f"{run / 'config.json'}: {message}")):
+      ev.load_run(str(run))
+  assert RunConfig.from_dict({"agent": {"gamma": 0}}).agent.gamma == 0  # a whole number is a number
 
 
 def test_a_malformed_run_config_is_named_in_the_error(tmp_path):

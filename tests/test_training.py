@@ -146,6 +146,12 @@ def test_cli_never_overwrites_without_force(tmp_path):
   assert (out / "keep.txt").read_text() == "precious"
   r = _cli(["--resume", str(tmp_path / "missing")])
   assert r.returncode == 2 and "no config.json" in r.stderr
+  bad = tmp_path / "bad"
+  bad.mkdir()
+  (bad / "config.json").write_text('{"train": {"n_envs": "many"}}')
+  r = _cli(["--resume", str(bad)])
+  assert r.returncode == 2 and f"{bad / 'config.json'}: TrainConfig.n_envs: expected an integer" in r.stderr, r.stderr
+  assert sorted(p.name for p in bad.iterdir()) == ["config.json"]
 
 
 def test_cli_flags_map_one_to_one_onto_config():
