@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import os
 from typing import Literal
 
@@ -97,11 +96,7 @@ def load_run(policy_dir: str):
     raise checkpoint.CheckpointError(f"policy directory {policy_dir} does not exist")
   if not os.path.exists(cfg_path):
     raise checkpoint.CheckpointError(f"{policy_dir} has no config.json: not a training run")
-  with open(cfg_path) as f:
-    try:
-      config = RunConfig.from_dict(json.load(f))
-    except (ValueError, TypeError) as e:
-      raise checkpoint.CheckpointError(f"{cfg_path}: {e}") from None
+  config = RunConfig.read(cfg_path)
   if config.train.n_seeds > 1:
     dirs = checkpoint.seed_dirs(policy_dir, config.train.seed, config.train.n_seeds)
     raise checkpoint.CheckpointError(

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -113,11 +112,7 @@ def main(argv=None):
       cfg_path = os.path.join(run_dir, "config.json")
       if not os.path.exists(cfg_path):
         raise ValueError(f"--resume {run_dir}: no config.json there")
-      with open(cfg_path) as f:
-        try:
-          config = RunConfig.from_dict(json.load(f))
-        except (ValueError, TypeError) as e:  # malformed JSON or a field of the wrong type
-          raise ValueError(f"{cfg_path}: {e}") from None
+      config = RunConfig.read(cfg_path)
       extra = cli.overrides_from_args(args, TrainConfig)
       config = presets.with_overrides(config, {"train": {k: v for k, v in extra.items() if k == "iterations"}})
       if args.update_splits is not None:  # memory only: the state and the updates stay the same

@@ -8,6 +8,7 @@ updates, refresh priorities, and update the target net on schedule.
 from __future__ import annotations
 
 import dataclasses
+import json
 from typing import Any
 
 import jax
@@ -15,6 +16,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from mjxsort import exploration, replay as rp, sharding
+from mjxsort.checkpoint import CheckpointError
 from mjxsort.dqn import Agent, AgentConfig, Learner, pick
 from mjxsort.env.config import EnvConfig
 from mjxsort.env.sorting_env import BinSortEnv, State
@@ -80,6 +82,15 @@ class RunConfig:
     return dataclasses.asdict(self)
 
   @staticmethod
+  def read(path: str) -> "RunConfig":
+    """The configuration in a run's config.json; a CheckpointError names the file and the field."""
+    with open(path) as f:
+      try:
+        return RunConfig.from_dict(json.load(f))
+      except (ValueError, TypeError) as e:  # malformed JSON or a field of the wrong type
+        raise CheckpointError(f"{path}: {e}") from None
+
+  @staticmethod
   def from_dict(d: dict) -> "RunConfig":
     def build(cls, values):
       if not isinstance(values, dict):
@@ -102,10 +113,6 @@ class RunConfig:
                      train=build(TrainConfig, d.get("train", {})))
 
 
-def _is_number(v) -> bool:
-  return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
 def _matches_default_type(default, v) -> bool:
   """Whether a config.json value has the type of the field's default (every config field's
   default has its annotated type; None defaults take a string or None; floats take integers)."""
@@ -116,7 +123,7 @@ def _matches_default_type(default, v) -> bool:
   if isinstance(default, int):
     return isinstance(v, int) and not isinstance(v, bool)
   if isinstance(default, float):
-    return _is_number(v)
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
   if isinstance(default, tuple):
     return isinstance(v, (list, tuple)) and len(v) == len(default) and all(
         _matches_default_type(d, x) for d, x in zip(default, v))
