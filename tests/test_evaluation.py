@@ -70,6 +70,15 @@ def _evaluate(args):
   return subprocess.run([sys.executable, "evaluate.py", *args], cwd=ROOT, capture_output=True, text=True)
 
 
+def _evaluate_here(capsys, args):
+  """evaluate.py's main in this process, so that it runs the programs this process has compiled
+  already: (exit code, stderr). (The script itself runs in the test below.)"""
+  from mjxsort import evaluate_cli
+  capsys.readouterr()
+  code = evaluate_cli.main(args)
+  return code, capsys.readouterr().err
+
+
 def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
   scenes = _tiny_protocol(tmp_path)
   results = {}
@@ -135,7 +144,7 @@ def tiny_checkpoint(tmp_path_factory):
   return out
 
 
-def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_checkpoint):
+def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_checkpoint, capsys):
   digest = hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest()
   run, q, mask = ev.load_run(str(tiny_checkpoint))
   scene_list = [sc.Scene(f"s{i}", (sc.SceneObject("cube", 0.02 * i, 0.05), sc.SceneObject("cuboid", 0.0, -0.05, 0.5)))
@@ -167,10 +176,10 @@ def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_chec
   scene_file = tmp_path / "two.json"
   scene_file.write_text(json.dumps(sc.scenes_to_doc(scene_list)))
   out = tmp_path / "e"
-  r = _evaluate(["--policy", str(tiny_checkpoint), "--scenes", str(scene_file), "--out", str(out),
-                 "--adapt-lr-sweep", "1e-4", "1e-3"])
-  assert r.returncode == 0, r.stderr
-  assert "test step: training 0.0001, 1 scene at a time" in r.stderr
+  code, err = _evaluate_here(capsys, ["--policy", str(tiny_checkpoint), "--scenes", str(scene_file),
+                                      "--out", str(out), "--adapt-lr-sweep", "1e-4", "1e-3"])
+  assert code == 0, err
+  assert "test step: training 0.0001, 1 scene at a time" in err
   for lr, direct in ((1e-4, adapted), (1e-3, larger)):
     step_dir = out / f"adapt-lr-{lr:g}"
     assert json.loads((step_dir / "results.json").read_text())["eval"]["adapt_learning_rate"] == lr
@@ -260,7 +269,7 @@ def test_evaluate_errors(tmp_path, tiny_checkpoint):
   assert r.returncode == 2 and "shape" in r.stderr
 
 
-def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_path, tiny_checkpoint):
+def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_path, tiny_checkpoint, capsys):
   run = tmp_path / "seeds"
   config = json.loads((tiny_checkpoint / "config.json").read_text())
   for seed in (5, 6):
@@ -280,8 +289,8 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
                 for i in range(2)]
   scenes = tmp_path / "two.json"
   scenes.write_text(json.dumps(sc.scenes_to_doc(scene_list)))
-  r = _evaluate(["--policy", str(run), "--scenes", str(scenes), "--no-adapt"])
-  assert r.returncode == 0, r.stderr
+  code, err = _evaluate_here(capsys, ["--policy", str(run), "--scenes", str(scenes), "--no-adapt"])
+  assert code == 0, err
   out = run / "eval"
   per_seed = [json.loads((out / f"seed{s}" / "results.json").read_text()) for s in (5, 6)]
   summary = json.loads((out / "results.json").read_text())["over_seeds"]
@@ -293,8 +302,9 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
   assert "seed5" in text and "seed6" in text and "Over 2 seeds" in text
   # the same seeds as separate runs (one train.py process each): the same per-seed results
   seeds = [str(run / "seed5"), str(run / "seed6")]
-  r = _evaluate(["--policy", *seeds, "--scenes", str(scenes), "--no-adapt", "--out", str(tmp_path / "sep")])
-  assert r.returncode == 0, r.stderr
+  code, err = _evaluate_here(capsys, ["--policy", *seeds, "--scenes", str(scenes), "--no-adapt",
+                                      "--out", str(tmp_path / "sep")])
+  assert code == 0, err
   separate = json.loads((tmp_path / "sep" / "results.json").read_text())
   assert separate["per_seed"] == json.loads((out / "results.json").read_text())["per_seed"]
   r = _evaluate(["--policy", *seeds, "--scenes", str(scenes)])

@@ -73,6 +73,17 @@ def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
   assert 4 <= float(state.ucb_counts.sum()) <= 4 + 2 * 25
 
 
+def _initial_state(config):
+  """The initial state as train.py makes it, by the same program (so the compilation cache holds
+  it once train.py has run with this configuration)."""
+  from mjxsort import run, sharding
+  from mjxsort.training import state_shardings
+  mesh = sharding.make_mesh(1)
+  _, _, init, run_chunk = make_train(config, mesh)
+  key, init, _ = run._side_by_side(config.train, init, run_chunk)
+  return jax.jit(init, out_shardings=state_shardings(mesh, jax.eval_shape(init, key)))(key)
+
+
 def test_vmapped_seeds_start_as_the_single_runs_of_their_seeds(tmp_path):
   out = tmp_path / "seeds"
   r = _cli(SMALL_FLAGS + ["--iterations", "10", "--seed", "3", "--n-seeds", "2", "--out-dir", str(out)])
@@ -93,9 +104,8 @@ def test_vmapped_seeds_start_as_the_single_runs_of_their_seeds(tmp_path):
   # Each vmapped run starts exactly where the single run of its seed starts. (Their trajectories
   # then part: vmapping changes float rounding in the physics by ~1e-6, which a grazing push can
   # amplify to millimetres.)
-  _, _, init, _ = make_train(small_config(seed=4))
-  single = jax.jit(init)(jax.random.PRNGKey(4))
-  both = jax.jit(jax.vmap(init))(jax.vmap(jax.random.PRNGKey)(np.arange(3, 5)))
+  single = _initial_state(small_config(seed=4))
+  both = _initial_state(small_config(seed=3, n_seeds=2))
   for a, b in zip(jax.tree.leaves((single.learner, single.key)), jax.tree.leaves((both.learner, both.key))):
     np.testing.assert_array_equal(a, b[1])
   np.testing.assert_allclose(single.env_state.data.qpos, both.env_state.data.qpos[1], atol=1e-6)
