@@ -183,20 +183,25 @@ def test_heuristic_and_random_policies_on_tiny_protocol_subset():
   sorted per scene; random none. The bounds hold for both."""
   shipped = [s for s in scenes.load_scenes("protocol") if s.subset == "training"][:6]
   env = tiny_env(n_cubes=3, n_cuboids=3)
-  specs = scenes.batch_specs(shipped, env.config)
-  results = {}
-  for name, policy in (("heuristic", policies.heuristic_action), ("random", policies.random_action)):
-    @jax.jit
-    def run(specs, key):
-      states = jax.vmap(env.reset_to)(specs)
-      def body(s, k):
-        a = jax.vmap(lambda st, kk: policy(env, st, kk))(s, jax.random.split(k, len(shipped)))
-        nxt = jax.vmap(env.step)(s, a)
-        done = s.terminal | s.truncated
-        return jax.tree.map(lambda x, y: jnp.where(done.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), s, nxt), None
-      return jax.lax.scan(body, states, jax.random.split(key, 60))[0]
-    final = run(specs, jax.random.PRNGKey(0))
-    results[name] = (float(np.mean(np.asarray(final.terminal))), float(np.mean(np.asarray(final.sorted_count))))
+  # both policies in one program (one physics compile): scenes 0-5 heuristic, 6-11 random
+  specs = scenes.batch_specs(shipped + shipped, env.config)
+  heuristic = np.arange(12) < 6
+
+  @jax.jit
+  def run(specs, key):
+    states = jax.vmap(env.reset_to)(specs)
+    def choose(st, k, h):
+      return jnp.where(h, policies.heuristic_action(env, st, k), policies.random_action(env, st, k))
+    def body(s, k):
+      a = jax.vmap(choose)(s, jax.random.split(k, 12), heuristic)
+      nxt = jax.vmap(env.step)(s, a)
+      done = s.terminal | s.truncated
+      return jax.tree.map(lambda x, y: jnp.where(done.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), s, nxt), None
+    return jax.lax.scan(body, states, jax.random.split(key, 60))[0]
+  final = run(specs, jax.random.PRNGKey(0))
+  terminal, sorted_count = np.asarray(final.terminal), np.asarray(final.sorted_count)
+  results = {name: (float(np.mean(terminal[rows])), float(np.mean(sorted_count[rows])))
+             for name, rows in (("heuristic", heuristic), ("random", ~heuristic))}
   assert results["heuristic"][1] >= 2.5 and results["random"][1] <= 1.0, results
   assert results["heuristic"][0] > results["random"][0], results
 
