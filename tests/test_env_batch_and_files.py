@@ -183,9 +183,11 @@ def test_heuristic_and_random_policies_on_tiny_protocol_subset():
   sorted per scene; random none. The bounds hold for both."""
   shipped = [s for s in scenes.load_scenes("protocol") if s.subset == "training"][:6]
   env = tiny_env(n_cubes=3, n_cuboids=3)
-  # both policies in one program (one physics compile): scenes 0-5 heuristic, 6-11 random
+  # both policies in one program (one physics compile): the first copy of the scenes heuristic,
+  # the second random
+  n = 2 * len(shipped)
   specs = scenes.batch_specs(shipped + shipped, env.config)
-  heuristic = np.arange(12) < 6
+  heuristic = np.arange(n) < len(shipped)
 
   @jax.jit
   def run(specs, key):
@@ -193,7 +195,7 @@ def test_heuristic_and_random_policies_on_tiny_protocol_subset():
     def choose(st, k, h):
       return jnp.where(h, policies.heuristic_action(env, st, k), policies.random_action(env, st, k))
     def body(s, k):
-      a = jax.vmap(choose)(s, jax.random.split(k, 12), heuristic)
+      a = jax.vmap(choose)(s, jax.random.split(k, n), heuristic)
       nxt = jax.vmap(env.step)(s, a)
       done = s.terminal | s.truncated
       return jax.tree.map(lambda x, y: jnp.where(done.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), s, nxt), None
