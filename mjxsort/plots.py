@@ -102,28 +102,31 @@ def save_learning_curves(path, records, keys=("completion_rate", "objects_sorted
 
 
 def save_run_comparison(path, groups, keys=("completion_rate", "objects_sorted", "change_rate", "mean_q",
-                                            "mean_target")):
+                                            "mean_target"), x="iteration"):
   """groups: {label: [rows of seed 0, rows of seed 1, ...]}: per label the mean over its seeds as a
   line, and the range from the lowest to the highest seed shaded, for configurations side by side.
-  Returns what it drew: {key: {label: (iterations, mean, lowest, highest)}}."""
+  x: the row field on the x axis, drawn at the iterations every seed logged, at the seeds' mean
+  there (seeds run apart differ in time, not in updates or pushes).
+  Returns what it drew: {key: {label: (xs, mean, lowest, highest)}}."""
   keys = [k for k in keys if any(k in r for runs in groups.values() for rows in runs for r in rows)]
   drawn = {k: {} for k in keys}
   fig, axes = plt.subplots(len(keys), 1, figsize=(6, 2.2 * len(keys)), squeeze=False, sharex=True)
   for ax, k in zip(axes[:, 0], keys):
     for label, runs in groups.items():
       # the iterations every seed logged a value at
-      series = [{r["iteration"]: r[k] for r in rows if r.get(k) is not None} for rows in runs]
-      xs = sorted(set.intersection(*(set(s) for s in series))) if series else []
-      if not xs:
+      series = [{r["iteration"]: (r[x], r[k]) for r in rows if r.get(k) is not None} for rows in runs]
+      its = sorted(set.intersection(*(set(s) for s in series))) if series else []
+      if not its:
         continue
-      ys = np.array([[s[x] for x in xs] for s in series])
+      xs = [float(np.mean([s[i][0] for s in series])) for i in its] if x != "iteration" else its
+      ys = np.array([[s[i][1] for i in its] for s in series])
       drawn[k][label] = (xs, ys.mean(axis=0), ys.min(axis=0), ys.max(axis=0))
       line, = ax.plot(xs, ys.mean(axis=0), label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
       if len(runs) > 1:
         ax.fill_between(xs, ys.min(axis=0), ys.max(axis=0), color=line.get_color(), alpha=0.2)
     ax.set_ylabel(k, fontsize=8)
   axes[0, 0].legend(fontsize=7)
-  axes[-1, 0].set_xlabel("iteration")
+  axes[-1, 0].set_xlabel(x)
   fig.tight_layout()
   fig.savefig(path, dpi=100)
   plt.close(fig)

@@ -58,3 +58,42 @@ def test_compare_cli_labels_and_run_dirs_may_hold_equals_signs(tmp_path):
   assert compare._split_label(f"a={tmp_path / 'lr=0.1'}") == ("a", "=", str(tmp_path / "lr=0.1"))
   compare.main([str(tmp_path / "cmp.png"), f"gamma=0.99={tmp_path / 'plain'}", f"a={tmp_path / 'lr=0.1'}"])
   assert os.path.getsize(tmp_path / "cmp.png") > 1000
+
+
+def test_compare_puts_runs_on_updates_pushes_or_seconds(tmp_path):
+  # run a: 8 scenes, chunks of 50 iterations with 100 updates each; two seeds run apart (their
+  # chunk seconds differ); run b: 32 scenes, chunks of 25 with 200 updates, the first none yet
+  for seed, seconds in ((0, 10.0), (1, 14.0)):
+    _write_run(tmp_path / "a" / f"seed{seed}",
+               [{"iteration": 50, "updates": 100, "wall_s": seconds, "mean_q": 1.0 + seed},
+                {"iteration": 100, "updates": 100, "wall_s": seconds, "mean_q": 2.0 + seed}])
+    (tmp_path / "a" / f"seed{seed}" / "config.json").write_text(json.dumps({"train": {"n_envs": 8}}))
+  (tmp_path / "a" / "config.json").write_text(json.dumps({"train": {"seed": 0, "n_seeds": 2, "n_envs": 8}}))
+  _write_run(tmp_path / "b", [{"iteration": 25, "updates": 0, "wall_s": 5.0, "mean_q": None},
+                              {"iteration": 50, "updates": 200, "wall_s": 5.0, "mean_q": 3.0}])
+  (tmp_path / "b" / "config.json").write_text(json.dumps({"train": {"n_envs": 32}}))
+  expected = {"updates": ([100, 200], [200]), "pushes": ([400, 800], [1600]), "train_s": ([12, 24], [10])}
+  for axis, (xs_a, xs_b) in expected.items():
+    groups = {name: compare.load_seeds(str(tmp_path / name), axis) for name in ("a", "b")}
+    drawn = plots.save_run_comparison(str(tmp_path / f"{axis}.png"), groups, keys=("mean_q",),
+                                      x=compare.X_AXES[axis])
+    assert drawn["mean_q"]["a"][0] == xs_a, axis
+    np.testing.assert_allclose(drawn["mean_q"]["a"][1], [1.5, 2.5])
+    assert drawn["mean_q"]["b"][0] == xs_b, axis
+  # pushes need the scenes per iteration; a run without them is named
+  _write_run(tmp_path / "c", [{"iteration": 50, "updates": 10, "mean_q": 1.0}])
+  with pytest.raises(ValueError, match="n_envs"):
+    compare.load_seeds(str(tmp_path / "c"), "pushes")
+  with pytest.raises(ValueError, match="unknown x axis 'time'"):
+    compare.load_seeds(str(tmp_path / "c"), "time")
+  compare.main([str(tmp_path / "cli.png"), f"a={tmp_path / 'a'}", f"b={tmp_path / 'b'}", "--x", "pushes"])
+  assert os.path.getsize(tmp_path / "cli.png") > 1000
+
+
+def test_compare_pools_the_seeds_of_runs_given_one_label(tmp_path, monkeypatch):
+  _write_run(tmp_path / "s0", [{"iteration": 50, "mean_q": 1.0}])
+  _write_run(tmp_path / "s1", [{"iteration": 50, "mean_q": 5.0}])
+  seen = {}
+  monkeypatch.setattr(plots, "save_run_comparison", lambda out, groups, keys, x: seen.update(groups))
+  compare.main([str(tmp_path / "cmp.png"), f"a={tmp_path / 's0'}", f"b={tmp_path / 's1'}", f"a={tmp_path / 's1'}"])
+  assert [[r["mean_q"] for rows in seen[k] for r in rows] for k in ("a", "b")] == [[1.0, 5.0], [5.0]]
