@@ -13,7 +13,7 @@ import os
 from mjxsort import checkpoint, plots
 
 
-# the x axes: each a running total that load_seeds adds to every metrics row
+# the x axes and the row field each reads: the iteration, or a running total load_seeds adds to each row
 X_AXES = {"iteration": "iteration", "updates": "updates so far", "pushes": "pushes so far",
           "train_s": "seconds in chunks so far (compilation excluded)"}
 
