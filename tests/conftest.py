@@ -17,6 +17,12 @@ from mjxsort.env.config import tiny_env_config  # noqa: E402
 from mjxsort.env.sorting_env import BinSortEnv, SceneSpec  # noqa: E402
 
 
+def pytest_collection_modifyitems(items):
+  """The slow tests first (a stable sort: otherwise in file order): with -n 2, one of them left for
+  last would run alone at the end while the other process has nothing left to do."""
+  items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 @functools.lru_cache(maxsize=None)
 def tiny_env(**overrides) -> BinSortEnv:
   """Tiny environments are cached: building and compiling them is the slow part of the tests."""

@@ -14,6 +14,7 @@ import pytest
 from mjxsort import evaluation as ev, presets, scenes as sc
 from mjxsort.evaluation import EvalConfig
 from mjxsort.training import RunConfig
+from small_run import SMALL_FLAGS, SMALL_RUN_PROGRAMS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY_ENV_FLAGS = ["--env-heightmap-size", "32", "--env-n-rotations", "4", "--env-timestep", "0.01",
@@ -134,16 +135,14 @@ def _check_video(out):
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
   out = tmp_path_factory.mktemp("ckpt") / "run"
-  # the same flags as the training tests, so that the compiled program comes from the cache
-  flags = ["--preset", "tiny", "--n-envs", "2", "--updates-per-iteration", "1",
-           "--chunk-iterations", "10", "--checkpoint-interval", "10", "--reset-pool-size", "4",
-           "--learning-starts", "5", "--capacity", "64", "--quiet", "--iterations", "20"]
-  r = subprocess.run([sys.executable, "train.py", *flags, "--out-dir", str(out)],
+  # the training tests' flags: their compiled programs, from the cache (tests/small_run.py)
+  r = subprocess.run([sys.executable, "train.py", *SMALL_FLAGS, "--iterations", "20", "--out-dir", str(out)],
                      cwd=ROOT, capture_output=True, text=True)
   assert r.returncode == 0, r.stderr
   return out
 
 
+@SMALL_RUN_PROGRAMS
 def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_checkpoint, capsys):
   digest = hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest()
   run, q, mask = ev.load_run(str(tiny_checkpoint))
@@ -192,6 +191,7 @@ def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_chec
   assert hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest() == digest
 
 
+@SMALL_RUN_PROGRAMS
 def test_step_sweep_flags_are_checked(tmp_path, tiny_checkpoint, capsys):
   from mjxsort import evaluate_cli
   base = ["--policy", str(tiny_checkpoint), "--out", str(tmp_path / "e")]
@@ -251,6 +251,7 @@ def test_batch_gives_same_results_as_one_by_one(tmp_path):
     assert not batch["reward"][i][pushes:].any() and not batch["changed"][i][pushes:].any()
 
 
+@SMALL_RUN_PROGRAMS
 def test_evaluate_errors(tmp_path, tiny_checkpoint):
   r = _evaluate(["--policy", str(tmp_path / "missing")])
   assert r.returncode == 2 and "does not exist" in r.stderr
@@ -269,6 +270,7 @@ def test_evaluate_errors(tmp_path, tiny_checkpoint):
   assert r.returncode == 2 and "shape" in r.stderr
 
 
+@SMALL_RUN_PROGRAMS
 def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_path, tiny_checkpoint, capsys):
   run = tmp_path / "seeds"
   config = json.loads((tiny_checkpoint / "config.json").read_text())
@@ -313,6 +315,7 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
   assert r.returncode == 2 and "must all be run directories" in r.stderr
 
 
+@SMALL_RUN_PROGRAMS
 def test_policies_of_one_configuration_run_one_compiled_program(tiny_checkpoint):
   # the scenes and settings of the adaptation test's "frozen" evaluation: its program, if it ran
   run, q, mask = ev.load_run(str(tiny_checkpoint))

@@ -31,7 +31,10 @@ for n in (1, 4):
   mesh = sharding.make_mesh(n)
   _, agent, init, run_chunk = make_train(cfg, mesh)
   shardings = state_shardings(mesh, jax.eval_shape(init, jax.random.PRNGKey(0)))
-  state = jax.jit(init, out_shardings=shardings)(jax.random.PRNGKey(0))
+  if n == 1:
+    state = initial = jax.jit(init, out_shardings=shardings)(jax.random.PRNGKey(0))
+  else:  # the same initial state, split over the devices (compiling init again would take ~40 s)
+    state = jax.device_put(initial, shardings)
   chunk = jax.jit(run_chunk, static_argnums=1, out_shardings=(shardings, sharding.replicated(mesh)))
   state, metrics = chunk(state, 1)
   obs_devices = len(state.env_state.obs.sharding.device_set)
@@ -71,6 +74,7 @@ def test_device_count_rules():
     assert sharding.device_count_for(3, 1) == 1
 
 
+@pytest.mark.slow
 def test_one_and_four_devices_agree():
   import json
 

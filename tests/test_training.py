@@ -11,6 +11,7 @@ import pytest
 
 from mjxsort import checkpoint, presets, train_cli
 from mjxsort.training import RunConfig, make_train
+from small_run import SMALL_FLAGS, SMALL_RUN_PROGRAMS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -28,16 +29,12 @@ def _cli(args):
   return subprocess.run([sys.executable, "train.py", *args], cwd=ROOT, capture_output=True, text=True)
 
 
-SMALL_FLAGS = ["--preset", "tiny", "--n-envs", "2", "--updates-per-iteration", "1",
-               "--chunk-iterations", "10", "--checkpoint-interval", "10", "--reset-pool-size", "4",
-               "--learning-starts", "5", "--capacity", "64", "--quiet"]
-
-
 def test_small_flags_are_small_config():
   args = train_cli.build_parser().parse_args(SMALL_FLAGS + ["--iterations", "20"])
   assert train_cli.config_from_args(args) == small_config()
 
 
+@SMALL_RUN_PROGRAMS
 def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
   """25 iterations in chunks of 10: the last, shorter chunk runs the same compiled program; a run
   stopped after its first chunk and resumed ends bit for bit where the uninterrupted run ends."""
@@ -84,6 +81,7 @@ def _initial_state(config):
   return jax.jit(init, out_shardings=state_shardings(mesh, jax.eval_shape(init, key)))(key)
 
 
+@SMALL_RUN_PROGRAMS
 def test_vmapped_seeds_start_as_the_single_runs_of_their_seeds(tmp_path):
   out = tmp_path / "seeds"
   r = _cli(SMALL_FLAGS + ["--iterations", "10", "--seed", "3", "--n-seeds", "2", "--out-dir", str(out)])
@@ -178,6 +176,7 @@ def test_cli_flags_map_one_to_one_onto_config():
   assert defaults == presets.get(presets.DEFAULT_PRESET)
 
 
+@SMALL_RUN_PROGRAMS
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path):
   from mjxsort import run as run_mod
   cfg = small_config(iterations=30)
@@ -216,6 +215,7 @@ def test_memory_needed_and_free_and_the_fit_check():
   device_memory.check_fits(compiled, "it", advise)  # fits this machine
 
 
+@SMALL_RUN_PROGRAMS
 def test_the_cli_splits_updates_when_the_program_does_not_fit(tmp_path, monkeypatch, capsys):
   """10 GiB needed, 4 GiB free, batch 15: the fewest splits under 80 % of the free memory is 5.
   With --update-splits given, the CLI stops and the run directory stays empty; without it, the CLI

@@ -1,0 +1,16 @@
+"""The small training run that several test files share, and the mark that keeps its tests together.
+
+The tests that compile the training programs of SMALL_FLAGS (train.py) / small_config() (in
+process), and the evaluation tests' checkpoint trained with the same flags, run in one test process
+one after the other (pytest's --dist loadgroup, set in pyproject.toml): only the first compiles the
+programs, the others load them from the compilation cache. Apart, on two workers at once, each
+compiled them for itself (~3 minutes each on a 2-core CPU).
+"""
+
+import pytest
+
+SMALL_FLAGS = ["--preset", "tiny", "--n-envs", "2", "--updates-per-iteration", "1",
+               "--chunk-iterations", "10", "--checkpoint-interval", "10", "--reset-pool-size", "4",
+               "--learning-starts", "5", "--capacity", "64", "--quiet"]
+
+SMALL_RUN_PROGRAMS = pytest.mark.xdist_group("small_run_programs")
