@@ -1,10 +1,11 @@
 """The small training run that several test files share, and the mark that keeps its tests together.
 
-The tests that compile the training programs of SMALL_FLAGS (train.py) / small_config() (in
-process), and the evaluation tests' checkpoint trained with the same flags, run in one test process
-one after the other (pytest's --dist loadgroup, set in pyproject.toml): only the first compiles the
-programs, the others load them from the compilation cache. Apart, on two workers at once, each
-compiled them for itself (~3 minutes each on a 2-core CPU).
+The tests that compile the training programs of SMALL_FLAGS (train.py) or of its in-process twin
+`small_config()` in test_training.py, and the evaluation tests' checkpoint trained with the same
+flags, run in one test process one after the other (pytest's --dist loadgroup, set in
+pyproject.toml): only the first compiles the programs, the others load them from the compilation
+cache. Apart, on two workers at once, each compiled them for itself (a 20-iteration train.py run of
+these flags: 139 s with an empty cache, 37 s from a warm one, on a 2-core CPU).
 """
 
 import pytest

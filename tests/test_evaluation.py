@@ -135,7 +135,7 @@ def _check_video(out):
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
   out = tmp_path_factory.mktemp("ckpt") / "run"
-  # the training tests' flags: their compiled programs, from the cache (tests/small_run.py)
+  # the training tests' flags: one set of compiled programs for both files (tests/small_run.py)
   r = subprocess.run([sys.executable, "train.py", *SMALL_FLAGS, "--iterations", "20", "--out-dir", str(out)],
                      cwd=ROOT, capture_output=True, text=True)
   assert r.returncode == 0, r.stderr
