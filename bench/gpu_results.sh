@@ -6,7 +6,9 @@
 #        bash bench/gpu_results.sh OUT_DIR train-eval MINUTES [train.py flags] [-- evaluate.py flags]
 #          -> both of the above in one command: training stops by MINUTES (at most 6, so that the
 #          protocol evaluation with adaptation, ~2.5 minutes on an H100 for 64 x 64, fits the same
-#          10-minute command); flags after "--" go to evaluate.py (e.g. the test step)
+#          10-minute command); flags after "--" go to evaluate.py (e.g. the test step). With the
+#          `fast` chunk's cold compile at ~4 minutes this leaves the training ~100 s (300
+#          iterations at 5.5, an H200): to train longer, run `train` and `eval` as two commands
 set -u
 out=${1:?usage: bench/gpu_results.sh OUT_DIR train|eval|train-eval ...}
 part=${2:?usage: bench/gpu_results.sh OUT_DIR train|eval|train-eval ...}
