@@ -35,7 +35,10 @@ def main():
     name, _, value = item.partition("=")
     if name not in EnvConfig.__dataclass_fields__ or not value:
       raise ValueError(f"--set {item!r}: expected FIELD=VALUE with an EnvConfig field")
-    overrides[name] = type(getattr(EnvConfig(), name))(value)
+    kind = type(getattr(EnvConfig(), name))
+    if kind is bool and value.lower() not in ("true", "false"):
+      raise ValueError(f"--set {item!r}: {name} takes true or false")
+    overrides[name] = value.lower() == "true" if kind is bool else kind(value)
   explore = exploration.ExploreConfig()
   for batch in (int(b) for b in args.batches.split(",")):
     rows = args.rows_per_chunk or (28 if batch <= 256 else 8 if batch <= 1024 else 4)
@@ -56,8 +59,8 @@ def main():
          substeps=config.push_substeps, pushes_per_s=batch / best, step_ms=best * 1e3,
          physics_ms=physics_s * 1e3, heightmap_ms=heightmap_s * 1e3, compile_s=compile_s,
          config={k: v for k, v in dataclasses.asdict(config).items()
-                 if k in ("timestep", "solver_iterations", "ls_iterations", "descend_steps", "push_steps",
-                           "lift_steps", "settle_steps")})
+                 if k in ("timestep", "solver_iterations", "ls_iterations", "solver_without_control_flow",
+                           "descend_steps", "push_steps", "lift_steps", "settle_steps")})
 
 
 if __name__ == "__main__":

@@ -136,3 +136,33 @@ def test_mjx_push_matches_c_engine():
     assert moved.max() > 0.015, moved  # the push really moved something
     np.testing.assert_allclose(got, expected, atol=max(3e-3, spread))
     state = state_next
+
+
+def test_solver_without_control_flow_is_mjx_solver_unrolled():
+  """The masked solver (EnvConfig.solver_without_control_flow, for the GPU) against MJX's own
+  solver on the two pushes above: the same object positions to float rounding (a prototype
+  measured 4 nm), and no while loop or cond left in the step, where MJX's own has them."""
+  import jax
+  from mjxsort.env.config import EnvConfig
+  d = EnvConfig()
+  physics = dict(timestep=d.timestep, descend_steps=d.descend_steps, push_steps=d.push_steps,
+                 lift_steps=d.lift_steps, settle_steps=d.settle_steps)
+  stock = tiny_env(n_cubes=1, n_cuboids=1, **physics)
+  masked = tiny_env(n_cubes=1, n_cuboids=1, solver_without_control_flow=True, **physics)
+  actions = [np.array(a, np.int32) for a in ([0, 16, 11], [1, 5, 18])]
+  positions, control_flow = [], []
+  for env in (stock, masked):
+    reset_to, step = jitted(env)
+    state = reset_to(spec(env, {0: (0.0, 0.0, 0.2), 1: (0.03, -0.09, 0.0)}))
+    jaxpr = str(jax.make_jaxpr(env.step)(state, actions[0]))
+    control_flow.append((jaxpr.count("while["), jaxpr.count("cond[")))
+    pushed = []
+    for action in actions:
+      state = step(state, action)
+      pushed.append(np.asarray(env.object_positions(state.data)))
+    positions.append(pushed)
+  assert control_flow[0][0] > 0 and control_flow[1] == (0, 0), control_flow
+  moved = np.abs(positions[0][1] - positions[0][0]).max()
+  assert moved > 0.015, moved  # the second push really moved something
+  for got, expected in zip(positions[1], positions[0]):
+    np.testing.assert_allclose(got, expected, atol=1e-6)

@@ -65,6 +65,11 @@ class EnvConfig:
   """Constraint solver iterations per physics step."""
   ls_iterations: int = 4
   """Line-search iterations of the constraint solver."""
+  solver_without_control_flow: bool = False
+  """Run MJX's solver as exactly solver_iterations masked iterations (each computed, then kept
+  only where MJX's own loop would still run), without while loops or conds: the same physics to
+  float rounding, without the host round trip that each loop trip costs on a GPU
+  (mjxsort/env/solver_loops.py). Off until timed on a GPU."""
   descend_steps: int = 0
   """Physics steps for the finger to come down to the push height. 0: it is placed there at once;
   coming down would touch nothing, since the push height clears everything under the finger."""

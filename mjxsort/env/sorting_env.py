@@ -17,6 +17,7 @@ from flax import struct
 from mujoco import mjx
 
 from mjxsort.env import heightmap as hm
+from mjxsort.env import solver_loops
 from mjxsort.env.config import EnvConfig
 from mjxsort.env.scene_xml import CUBE, PUSHER_PARK, build_model, object_half_sizes, object_types, park_positions
 
@@ -97,10 +98,16 @@ class BinSortEnv:
     data = mjx.kinematics(self.model, data)
     return data, *hm.cast_heightmap(self.config, self.model, data)
 
+  def _physics_step(self, data: mjx.Data) -> mjx.Data:
+    if self.config.solver_without_control_flow:
+      with solver_loops.without_control_flow(self.config.solver_iterations):
+        return mjx.step(self.model, data)
+    return mjx.step(self.model, data)
+
   def _settle(self, data: mjx.Data, n_steps: int) -> mjx.Data:
     data = data.replace(mocap_pos=jnp.asarray(PUSHER_PARK)[None])
     def body(d, _):
-      return mjx.step(self.model, d), None
+      return self._physics_step(d), None
     return jax.lax.scan(body, data, None, length=n_steps)[0]
 
   # --- reset -------------------------------------------------------------------------------------
@@ -190,7 +197,7 @@ class BinSortEnv:
       z = bottom + u * (top - bottom) + half_h
       pos = jnp.where(p, jnp.asarray(PUSHER_PARK), jnp.concatenate([xy, z[None]]))
       d = d.replace(mocap_pos=pos[None])
-      return mjx.step(self.model, d), None
+      return self._physics_step(d), None
 
     return jax.lax.scan(body, data, (along, up, parked))[0]
 
