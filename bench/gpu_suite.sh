@@ -8,7 +8,8 @@
 #      env_step/heightmap, replay, update)
 #   k: the `fast` chunk's cold compile time as it is and with --pad-acting (acting with the update's
 #      convolution shapes), each in its own process with no compilation cache
-#   l: the environment at batch 1 and 4096 as it is, then batch 1 with XLA's command buffers (CUDA
+#   l: the environment at batch 1 and 4096 as it is and with the solver's loops masked (no control
+#      flow: EnvConfig.solver_without_control_flow), then batch 1 with XLA's command buffers (CUDA
 #      graphs) off, with them extended to while loops and conditionals, and with one solver
 #      iteration (a diagnostic of where a launch-bound push spends its time, not a default)
 set -u
@@ -36,6 +37,7 @@ if [ "$part" = k ]; then
 fi
 if [ "$part" = l ]; then
   run 150 env_latency python3 bench/env_speed.py --batches 1,4096
+  run 150 env_latency_masked_solver python3 bench/env_speed.py --batches 1,4096 --set solver_without_control_flow=true
   run 60 env_latency_graphs_off env XLA_FLAGS=--xla_gpu_enable_command_buffer= python3 bench/env_speed.py --batches 1
   run 60 env_latency_graphs_loops env XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE \
     python3 bench/env_speed.py --batches 1
