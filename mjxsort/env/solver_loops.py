@@ -5,9 +5,8 @@ Why: on a GPU every trip of an XLA while loop (MJX's solver loop) and every `lax
 its line search) hands a predicate back to the host. At batch 1 a push takes 23.8 ms on an H200
 with MJX's 4 iterations and 8.9 ms with 1 (which skips the while loop), so the round trips are
 the likely bulk of it (docs/PERFORMANCE.md, thirty-first session; this module is not yet timed
-there). MJX has no switch for it, so while a physics
-step is traced the two loops of MJX's solver module are swapped for the masked ones; the
-arithmetic per iteration is MJX's own.
+there). MJX has no switch for it, so while a physics step is traced the two loops of MJX's
+solver module are swapped for the masked ones; the arithmetic per iteration is MJX's own.
 """
 
 from __future__ import annotations
