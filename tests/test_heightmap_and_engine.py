@@ -109,6 +109,21 @@ def _c_engine_push(env, state, action, shift=(0.0, 0.0)):
   return d.qpos.reshape(-1, 7)[:, :3].copy()
 
 
+# The pushes compared with other engines: the cube towards +x from behind its face, then the
+# cuboid towards +y, on default physics.
+PUSH_PLACEMENTS = {0: (0.0, 0.0, 0.2), 1: (0.03, -0.09, 0.0)}
+PUSH_ACTIONS = ([0, 16, 11], [1, 5, 18])
+
+
+def default_physics_env11(**overrides):
+  """One cube and one cuboid on the small map, with the default physics schedule."""
+  from mjxsort.env.config import EnvConfig
+  d = EnvConfig()
+  return tiny_env(n_cubes=1, n_cuboids=1, timestep=d.timestep, descend_steps=d.descend_steps,
+                  push_steps=d.push_steps, lift_steps=d.lift_steps, settle_steps=d.settle_steps,
+                  **overrides)
+
+
 def test_mjx_push_matches_c_engine():
   """Default physics on a small map. A push that slides an object is sensitive to where it
   starts: the C engine itself, with the objects started 0.1 mm to either side, ends up to a few
@@ -116,14 +131,10 @@ def test_mjx_push_matches_c_engine():
   engine's result, and within 3 mm where the spread is smaller. Measured: 0.64 and 3.33 mm (the
   same in float64 MJX, so the gap comes from the engines' different contact and solver code, not
   from rounding); with the first version's 72 steps per push: 1.16 and 0.26 mm."""
-  from mjxsort.env.config import EnvConfig
-  d = EnvConfig()
-  env11 = tiny_env(n_cubes=1, n_cuboids=1, timestep=d.timestep, descend_steps=d.descend_steps,
-                   push_steps=d.push_steps, lift_steps=d.lift_steps, settle_steps=d.settle_steps)
+  env11 = default_physics_env11()
   reset_to, step = jitted(env11)
-  state = reset_to(spec(env11, {0: (0.0, 0.0, 0.2), 1: (0.03, -0.09, 0.0)}))
-  # push the cube towards +x from behind its face, then the cuboid towards +y
-  for action in ([0, 16, 11], [1, 5, 18]):
+  state = reset_to(spec(env11, PUSH_PLACEMENTS))
+  for action in PUSH_ACTIONS:
     action = np.array(action, np.int32)
     expected = _c_engine_push(env11, state, action)
     spread = max(np.abs(_c_engine_push(env11, state, action, shift) - expected).max()
@@ -143,17 +154,12 @@ def test_solver_without_control_flow_is_mjx_solver_unrolled():
   solver on the two pushes above: the same object positions to float rounding (a prototype
   measured 4 nm), and no while loop or cond left in the step, where MJX's own has them."""
   import jax
-  from mjxsort.env.config import EnvConfig
-  d = EnvConfig()
-  physics = dict(timestep=d.timestep, descend_steps=d.descend_steps, push_steps=d.push_steps,
-                 lift_steps=d.lift_steps, settle_steps=d.settle_steps)
-  stock = tiny_env(n_cubes=1, n_cuboids=1, **physics)
-  masked = tiny_env(n_cubes=1, n_cuboids=1, solver_without_control_flow=True, **physics)
-  actions = [np.array(a, np.int32) for a in ([0, 16, 11], [1, 5, 18])]
+  stock, masked = default_physics_env11(), default_physics_env11(solver_without_control_flow=True)
+  actions = [np.array(a, np.int32) for a in PUSH_ACTIONS]
   positions, control_flow = [], []
   for env in (stock, masked):
     reset_to, step = jitted(env)
-    state = reset_to(spec(env, {0: (0.0, 0.0, 0.2), 1: (0.03, -0.09, 0.0)}))
+    state = reset_to(spec(env, PUSH_PLACEMENTS))
     jaxpr = str(jax.make_jaxpr(env.step)(state, actions[0]))
     control_flow.append((jaxpr.count("while["), jaxpr.count("cond[")))
     pushed = []
