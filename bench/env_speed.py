@@ -2,12 +2,16 @@
 single-push latency, and the split between physics and heightmap.
 
   python bench/env_speed.py [--batches 1,64,256,1024,4096] [--size 224] [--set timestep=0.01 ...]
+
+The JSON line's config names solver_without_control_flow as the environment used it (its default,
+None, resolved by the backend).
 """
 
 import argparse
 import dataclasses
 import os
 import sys
+import typing
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
@@ -16,6 +20,7 @@ import jax.numpy as jnp  # noqa: E402
 
 from common import emit, timed  # noqa: E402
 from mjxsort import exploration  # noqa: E402
+from mjxsort.cli import is_flag_type  # noqa: E402
 from mjxsort.env import heightmap as hm  # noqa: E402
 from mjxsort.env.config import EnvConfig  # noqa: E402
 from mjxsort.env.sorting_env import BinSortEnv  # noqa: E402
@@ -35,10 +40,12 @@ def main():
     name, _, value = item.partition("=")
     if name not in EnvConfig.__dataclass_fields__ or not value:
       raise ValueError(f"--set {item!r}: expected FIELD=VALUE with an EnvConfig field")
-    kind = type(getattr(EnvConfig(), name))
-    if kind is bool and value.lower() not in ("true", "false"):
-      raise ValueError(f"--set {item!r}: {name} takes true or false")
-    overrides[name] = value.lower() == "true" if kind is bool else kind(value)
+    if is_flag_type(typing.get_type_hints(EnvConfig)[name]):
+      if value.lower() not in ("true", "false"):
+        raise ValueError(f"--set {item!r}: {name} takes true or false")
+      overrides[name] = value.lower() == "true"
+    else:
+      overrides[name] = type(getattr(EnvConfig(), name))(value)
   explore = exploration.ExploreConfig()
   for batch in (int(b) for b in args.batches.split(",")):
     rows = args.rows_per_chunk or (28 if batch <= 256 else 8 if batch <= 1024 else 4)
@@ -59,8 +66,9 @@ def main():
          substeps=config.push_substeps, pushes_per_s=batch / best, step_ms=best * 1e3,
          physics_ms=physics_s * 1e3, heightmap_ms=heightmap_s * 1e3, compile_s=compile_s,
          config={k: v for k, v in dataclasses.asdict(config).items()
-                 if k in ("timestep", "solver_iterations", "ls_iterations", "solver_without_control_flow",
-                           "descend_steps", "push_steps", "lift_steps", "settle_steps")})
+                 if k in ("timestep", "solver_iterations", "ls_iterations",
+                           "descend_steps", "push_steps", "lift_steps", "settle_steps")}
+         | {"solver_without_control_flow": env.masked_solver})
 
 
 if __name__ == "__main__":

@@ -44,6 +44,11 @@ def _flag(name: str) -> str:
   return "--" + name.replace("_", "-")
 
 
+def is_flag_type(tp) -> bool:
+  """bool, or bool | None (None: a default decided elsewhere): an on/off flag pair."""
+  return tp is bool or set(typing.get_args(tp)) == {bool, type(None)}
+
+
 def _parser_for(tp):
   origin = typing.get_origin(tp)
   if origin is tuple:
@@ -72,7 +77,7 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls, prefix: str = "", 
     tp = hints[f.name]
     dest = prefix + f.name
     help_text = f"{docs.get(f.name, '')} (default: {f.default!r})".replace("%", "%%")
-    if tp is bool:
+    if is_flag_type(tp):
       group.add_argument(_flag(prefix + f.name), *aliases.get(f.name, ()), dest=dest,
                          action=argparse.BooleanOptionalAction, default=None, help=help_text)
     else:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import typing
 from typing import Any
 
 import jax
@@ -17,6 +18,7 @@ from flax import struct
 
 from mjxsort import exploration, replay as rp, sharding
 from mjxsort.checkpoint import CheckpointError
+from mjxsort.cli import is_flag_type
 from mjxsort.dqn import Agent, AgentConfig, Learner, pick
 from mjxsort.env.config import EnvConfig
 from mjxsort.env.sorting_env import BinSortEnv, State
@@ -96,13 +98,17 @@ class RunConfig:
       if not isinstance(values, dict):
         raise ValueError(f"{cls.__name__}: expected an object of fields, got {values!r}")
       fields = {f.name: f for f in dataclasses.fields(cls)}
+      hints = typing.get_type_hints(cls)
       unknown = set(values) - set(fields)
       if unknown:
         raise ValueError(f"unknown {cls.__name__} fields {sorted(unknown)}")
       out = {}
       for k, v in values.items():
         default = fields[k].default
-        if not _matches_default_type(default, v):
+        if is_flag_type(hints[k]) and default is None:  # bool | None
+          if not (v is None or isinstance(v, bool)):
+            raise ValueError(f"{cls.__name__}.{k}: expected true, false or null, got {v!r}")
+        elif not _matches_default_type(default, v):
           raise ValueError(f"{cls.__name__}.{k}: expected {_type_name(default)}, got {v!r}")
         out[k] = tuple(v) if isinstance(default, tuple) else v
       return cls(**out)

@@ -422,11 +422,16 @@ def test_a_config_field_of_the_wrong_type_is_named_in_the_error(tmp_path):
                           ({"train": {"n_envs": True}}, "TrainConfig.n_envs: expected an integer, got True"),
                           ({"agent": {"gamma": "0.9"}}, "AgentConfig.gamma: expected a number, got '0.9'"),
                           ({"net": {"q_channels": [8, 16]}}, "NetConfig.q_channels: expected a list of 3 integers"),
-                          ({"replay": 3}, "ReplayConfig: expected an object of fields, got 3")):
+                          ({"replay": 3}, "ReplayConfig: expected an object of fields, got 3"),
+                          ({"env": {"solver_without_control_flow": "yes"}},
+                           "EnvConfig.solver_without_control_flow: expected true, false or null, got 'yes'")):
     (run / "config.json").write_text(json.dumps(config))
     with pytest.raises(checkpoint.CheckpointError, match=re.escape(f"{run / 'config.json'}: {message}")):
       ev.load_run(str(run))
   assert RunConfig.from_dict({"agent": {"gamma": 0}}).agent.gamma == 0  # a whole number is a number
+  for setting in (None, True, False):  # bool | None: null is the backend's default
+    env = RunConfig.from_dict({"env": {"solver_without_control_flow": setting}}).env
+    assert env.solver_without_control_flow is setting
 
 
 def test_a_malformed_run_config_is_named_in_the_error(tmp_path):

@@ -5,6 +5,7 @@ import math
 import jax
 import mujoco
 import numpy as np
+import pytest
 from mujoco import mjx
 
 from conftest import jitted, spec, tiny_env
@@ -113,6 +114,9 @@ def _c_engine_push(env, state, action, shift=(0.0, 0.0)):
 # cuboid towards +y, on default physics.
 PUSH_PLACEMENTS = {0: (0.0, 0.0, 0.2), 1: (0.03, -0.09, 0.0)}
 PUSH_ACTIONS = ([0, 16, 11], [1, 5, 18])
+# The two tests of these pushes in one test process (--dist loadgroup): the second reuses the
+# first's compiled default-physics push instead of compiling it again beside it.
+DEFAULT_PHYSICS_PUSH = pytest.mark.xdist_group("default_physics_push")
 
 
 def default_physics_env11(**overrides):
@@ -124,6 +128,7 @@ def default_physics_env11(**overrides):
                   **overrides)
 
 
+@DEFAULT_PHYSICS_PUSH
 def test_mjx_push_matches_c_engine():
   """Default physics on a small map. A push that slides an object is sensitive to where it
   starts: the C engine itself, with the objects started 0.1 mm to either side, ends up to a few
@@ -149,12 +154,14 @@ def test_mjx_push_matches_c_engine():
     state = state_next
 
 
+@DEFAULT_PHYSICS_PUSH
 def test_solver_without_control_flow_is_mjx_solver_unrolled():
   """The masked solver (EnvConfig.solver_without_control_flow, for the GPU) against MJX's own
   solver on the two pushes above: the same object positions to float rounding (a prototype
   measured 4 nm), and no while loop or cond left in the step, where MJX's own has them."""
   import jax
-  stock, masked = default_physics_env11(), default_physics_env11(solver_without_control_flow=True)
+  stock = default_physics_env11(solver_without_control_flow=False)
+  masked = default_physics_env11(solver_without_control_flow=True)
   actions = [np.array(a, np.int32) for a in PUSH_ACTIONS]
   positions, control_flow = [], []
   for env in (stock, masked):
@@ -172,3 +179,21 @@ def test_solver_without_control_flow_is_mjx_solver_unrolled():
   assert moved > 0.015, moved  # the second push really moved something
   for got, expected in zip(positions[1], positions[0]):
     np.testing.assert_allclose(got, expected, atol=1e-6)
+
+
+def test_masked_solver_defaults_to_on_for_gpus_only():
+  """None (the default) resolves by backend; an explicit setting wins on any backend. Through the
+  CLI: absent leaves None, the flag pair sets it."""
+  import argparse
+  from mjxsort.cli import add_dataclass_flags, overrides_from_args
+  from mjxsort.env.config import EnvConfig
+  from mjxsort.env.solver_loops import masked_solver_for
+  assert EnvConfig().solver_without_control_flow is None
+  assert [masked_solver_for(None, b) for b in ("gpu", "cpu", "tpu")] == [True, False, False]
+  assert [masked_solver_for(s, b) for s in (True, False) for b in ("gpu", "cpu")] == [True, True, False, False]
+  assert default_physics_env11().masked_solver is (jax.default_backend() == "gpu")
+  parser = argparse.ArgumentParser()
+  add_dataclass_flags(parser, EnvConfig)
+  for argv, expected in (([], {}), (["--solver-without-control-flow"], {"solver_without_control_flow": True}),
+                         (["--no-solver-without-control-flow"], {"solver_without_control_flow": False})):
+    assert overrides_from_args(parser.parse_args(argv), EnvConfig) == expected

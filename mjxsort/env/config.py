@@ -65,11 +65,14 @@ class EnvConfig:
   """Constraint solver iterations per physics step."""
   ls_iterations: int = 4
   """Line-search iterations of the constraint solver."""
-  solver_without_control_flow: bool = False
+  solver_without_control_flow: bool | None = None
   """Run MJX's solver as exactly solver_iterations masked iterations (each computed, then kept
-  only where MJX's own loop would still run), without while loops or conds: the same physics to
-  float rounding, without the host round trip that each loop trip costs on a GPU
-  (mjxsort/env/solver_loops.py). Off until timed on a GPU."""
+  only where MJX's own loop would still run), without while loops or conds: MJX's arithmetic
+  without the host round trip that each loop trip costs on a GPU (mjxsort/env/solver_loops.py;
+  rounding differs, so contact-rich scenes part as under any tiny perturbation:
+  bench/solver_drift.py). None: on where JAX's default backend is a GPU (one push 16.8
+  instead of 22.3 ms on an H200), off elsewhere (on a CPU it compiles about twice as long and a
+  batch of 16 runs 28 % slower: every iteration is computed, also after the solver converged)."""
   descend_steps: int = 0
   """Physics steps for the finger to come down to the push height. 0: it is placed there at once;
   coming down would touch nothing, since the push height clears everything under the finger."""

@@ -3,10 +3,13 @@ kept or dropped by `jnp.where` on the solver's own loop condition, in unrolled s
 
 Why: on a GPU every trip of an XLA while loop (MJX's solver loop) and every `lax.cond` (inside
 its line search) hands a predicate back to the host. At batch 1 a push takes 23.8 ms on an H200
-with MJX's 4 iterations and 8.9 ms with 1 (which skips the while loop), so the round trips are
-the likely bulk of it (docs/PERFORMANCE.md, thirty-first session; this module is not yet timed
-there). MJX has no switch for it, so while a physics step is traced the two loops of MJX's
-solver module are swapped for the masked ones; the arithmetic per iteration is MJX's own.
+with MJX's 4 iterations and 8.9 ms with 1 (which skips the while loop); with this module's
+loops it takes 16.8 ms against 22.3 ms for MJX's own, and a batch of 4096 does 12,192 instead of
+10,545 pushes/s (docs/PERFORMANCE.md, thirty-second session). MJX has no switch for it, so while
+a physics step is traced the two loops of MJX's solver module are swapped for the masked ones;
+the arithmetic per iteration is MJX's own. On a CPU, which has no such round trips, the masked
+loops only add work (every iteration runs after convergence too) and compile time, hence the
+default by backend (`masked_solver_for`).
 """
 
 from __future__ import annotations
@@ -21,6 +24,12 @@ from mujoco.mjx._src import solver as mjx_solver
 # train.py traces the initial state and the training chunk in two threads; the swap is global to
 # MJX's solver module, so tracing under it is serialised.
 _LOCK = threading.RLock()
+
+
+def masked_solver_for(setting: bool | None, backend: str) -> bool:
+  """EnvConfig.solver_without_control_flow as used on `backend` (jax.default_backend()): None
+  means on for GPUs only."""
+  return backend == "gpu" if setting is None else bool(setting)
 
 
 def masked_loop(cond, body, value, trips: int):

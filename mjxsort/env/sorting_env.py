@@ -98,8 +98,13 @@ class BinSortEnv:
     data = mjx.kinematics(self.model, data)
     return data, *hm.cast_heightmap(self.config, self.model, data)
 
+  @property
+  def masked_solver(self) -> bool:
+    """EnvConfig.solver_without_control_flow, None resolved by JAX's default backend."""
+    return solver_loops.masked_solver_for(self.config.solver_without_control_flow, jax.default_backend())
+
   def _physics_step(self, data: mjx.Data) -> mjx.Data:
-    if self.config.solver_without_control_flow:
+    if self.masked_solver:
       with solver_loops.without_control_flow(self.config.solver_iterations):
         return mjx.step(self.model, data)
     return mjx.step(self.model, data)
