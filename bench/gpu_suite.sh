@@ -1,20 +1,22 @@
 #!/usr/bin/env bash
 # All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|k|l -> one JSONL file per bench (+ the heuristic's results)
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|k|l -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
 #   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
-#   p: profiles of the `fast` preset: its update alone (per kernel; also timed with the joint s/s'
-#      forward and at batch 128) and its whole training step (per part: act, env_step/physics,
-#      env_step/heightmap, replay, update)
+#   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step
+#      (per part: act, env_step/physics, env_step/heightmap, replay, update; 2 iterations traced)
+#   q: the thesis-size update (224 x 224, batch 15) profiled per kernel; the `fast` update with the
+#      joint s/s' forward and at batch 128
 #   k: the `fast` chunk's cold compile time as it is and with --pad-acting (acting with the update's
 #      convolution shapes), each in its own process with no compilation cache
-#   l: the environment at batch 1 and 4096 as it is and with the solver's loops masked (no control
-#      flow: EnvConfig.solver_without_control_flow), then batch 1 with XLA's command buffers (CUDA
-#      graphs) off, with them extended to while loops and conditionals, and with one solver
-#      iteration (a diagnostic of where a launch-bound push spends its time, not a default)
+#   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
+#      solver's loops masked, no control flow: EnvConfig.solver_without_control_flow), then batch 1
+#      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
+#      conditionals, and with one solver iteration (a diagnostic of where a launch-bound push
+#      spends its time, not a default)
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|k|l}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|k|l}
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|k|l}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|k|l}
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -36,8 +38,8 @@ if [ "$part" = k ]; then
   exit 0
 fi
 if [ "$part" = l ]; then
+  run 150 env_latency_mjx_solver python3 bench/env_speed.py --batches 1,4096 --set solver_without_control_flow=false
   run 150 env_latency python3 bench/env_speed.py --batches 1,4096
-  run 150 env_latency_masked_solver python3 bench/env_speed.py --batches 1,4096 --set solver_without_control_flow=true
   run 60 env_latency_graphs_off env XLA_FLAGS=--xla_gpu_enable_command_buffer= python3 bench/env_speed.py --batches 1
   run 60 env_latency_graphs_loops env XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE \
     python3 bench/env_speed.py --batches 1
@@ -45,11 +47,18 @@ if [ "$part" = l ]; then
   exit 0
 fi
 if [ "$part" = p ]; then
-  run 190 learner_64_profile python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act 16 \
-    --next-forward separate,joint --profile /tmp/profile-learner-64
+  run 170 learner_64_profile python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act 16 \
+    --profile /tmp/profile-learner-64
   run 300 train_fast_profile python3 bench/train_speed.py --preset fast --n-envs 16 --updates 4 --dtype bfloat16 \
     --chunk 20 --profile /tmp/profile-train-fast
-  run 90 learner_64_b128 python3 bench/learner_speed.py --size 64 --batches 128 --dtypes bfloat16 --act ""
+  exit 0
+fi
+if [ "$part" = q ]; then
+  run 250 learner_224_profile python3 bench/learner_speed.py --batches 15 --dtypes bfloat16 --act "" \
+    --profile /tmp/profile-learner-224
+  run 170 learner_64_joint python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act "" \
+    --next-forward joint
+  run 150 learner_64_b128 python3 bench/learner_speed.py --size 64 --batches 128 --dtypes bfloat16 --act ""
   exit 0
 fi
 if [ "$part" = c ]; then

@@ -40,6 +40,7 @@ def main():
   p.add_argument("--profile", default="", metavar="DIR",
                  help="also trace one chunk per configuration into DIR/envsN and print the device time "
                       "per named scope of the training step (act, env_step/physics, update, ...) and per kernel")
+  p.add_argument("--profile-iterations", type=int, default=2, help="iterations traced by --profile")
   args = p.parse_args()
   for n_envs in (int(x) for x in args.n_envs.split(",")):
     base = presets.get(args.preset)
@@ -70,11 +71,14 @@ def main():
          iteration_ms=per_it * 1e3, pushes_per_s=n_envs / per_it, updates_per_s=args.updates / per_it,
          compile_s=compile_s, updates_in_chunk=float(m["updates"]))
     if args.profile:
+      # a few iterations only (the program takes any chunk length): a trace of a whole chunk holds
+      # thousands of device operations per update, too many to write and read back in minutes
       trace_dir = os.path.join(args.profile, f"envs{n_envs}")
+      traced = min(args.profile_iterations, args.chunk)
       with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
-        state, m = chunk(state, length)
+        state, m = chunk(state, np.int32(traced))
         jax.block_until_ready(m)
-      profile_summary.emit_summary(trace_dir, steps=args.chunk, top=15, hlo_text=chunk.as_text(),
+      profile_summary.emit_summary(trace_dir, steps=traced, top=15, hlo_text=chunk.as_text(),
                                    scopes=PROFILE_SCOPES, n_envs=n_envs)  # a step = an iteration
     if args.breakdown:
       emit(bench="train_breakdown", n_envs=n_envs, dtype=args.dtype, iteration_ms=per_it * 1e3,
