@@ -24,7 +24,7 @@ import numpy as np
 if "--video" in sys.argv and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
   os.environ["MUJOCO_GL"] = "egl"
 
-from mjxsort import checkpoint, cli, scenes as sc  # noqa: E402
+from mjxsort import checkpoint, cli, machine, scenes as sc  # noqa: E402
 from mjxsort.env.config import EnvConfig  # noqa: E402
 from mjxsort.evaluation import EvalConfig  # noqa: E402
 
@@ -281,7 +281,7 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
   per_subset = {s: ev.compute_metrics([r for r in records if r["subset"] == s]) for s in subsets}
   config_dict = run.to_dict() if run else {"env": dataclasses.asdict(env.config)}
   results = dict(overall, per_subset=per_subset, policy=policy, scenes=args.scenes,
-                 eval=dataclasses.asdict(eval_config), config=config_dict)
+                 eval=dataclasses.asdict(eval_config), config=config_dict, machine=machine.describe(env))
   name = os.path.basename(os.path.normpath(policy))
   table = ev.results_table([(name, overall)] + [(f"  {s}", m) for s, m in per_subset.items()])
   with open(os.path.join(out, "results.json"), "w") as f:

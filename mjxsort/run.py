@@ -14,7 +14,7 @@ import time
 import jax
 import numpy as np
 
-from mjxsort import checkpoint, device_memory, sharding
+from mjxsort import checkpoint, device_memory, machine, sharding
 from mjxsort.training import RunConfig, make_train, state_shardings
 
 
@@ -44,6 +44,14 @@ def load_mask_snapshot(agent, learner, path, map_size):
 def _write_config(path: str, config: RunConfig):
   with open(os.path.join(path, "config.json"), "w") as f:
     json.dump(config.to_dict(), f, indent=1)
+
+
+def _note_machine(dirs: list[str], env, resumed: bool):
+  """One line per start of the run (a resumed run may be on another machine) in machine.jsonl."""
+  row = dict(started=time.strftime("%Y-%m-%dT%H:%M:%S%z"), resumed=resumed, **machine.describe(env))
+  for d in dirs:
+    with open(os.path.join(d, "machine.jsonl"), "a") as f:
+      f.write(json.dumps(row) + "\n")
 
 
 def _side_by_side(tc, init, run_chunk):
@@ -136,6 +144,7 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
                              lambda need, free: _memory_advice(config, need, free), mesh.devices.flat[0])
     return executable, compile_s
 
+  _note_machine(list(dict.fromkeys([run_dir, *dirs])), env, resume)
   tb = _TensorBoard(run_dir)
   start_it = int(jax.numpy.max(state.iteration))
   progress = progress_cls(tc.iterations, start_it, quiet)

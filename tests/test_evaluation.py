@@ -91,6 +91,7 @@ def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
     # announced before the silent batch: 4 scenes of 3 objects, 60 + 20 x 3 pushes at most
     assert f"evaluating {policy} on {scenes}: 4 scenes, at most 120 pushes each, on cpu" in r.stderr
     results[policy] = json.loads((out / "results.json").read_text())
+    assert (results[policy]["machine"]["backend"], results[policy]["machine"]["masked_solver"]) == ("cpu", False)
     assert "| Complete %" in (out / "results.md").read_text()
     for picture in ("action_heatmap.png", "orientations.png", "q_values_00.png", "strip_00.png"):
       assert (out / picture).stat().st_size > 1000

@@ -56,6 +56,10 @@ def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
       np.testing.assert_array_equal(a[k], b[k], err_msg=k)
   rows = [json.loads(line) for line in open(part / "metrics.jsonl")]
   assert [r["iteration"] for r in rows] == [10, 20, 25]
+  # each start of the run notes what it ran on, the resumed one appended
+  starts = [json.loads(line) for line in open(part / "machine.jsonl")]
+  assert [(m["resumed"], m["backend"], m["masked_solver"]) for m in starts] == [(False, "cpu", False), (True, "cpu", False)]
+  assert starts[0]["versions"]["mujoco-mjx"] == "3.17.0" and starts[0]["n_devices"] >= 1
   rows = [json.loads(line) for line in open(full / "metrics.jsonl")]
   assert [r["iteration"] for r in rows] == [10, 20, 25]
   # compiled once, reported apart
@@ -93,6 +97,7 @@ def test_vmapped_seeds_start_as_the_single_runs_of_their_seeds(tmp_path):
     assert (train["seed"], train["n_seeds"]) == (seed, 1)
     rows = [json.loads(line) for line in open(out / f"seed{seed}" / "metrics.jsonl")]
     assert [(r["iteration"], r["updates"]) for r in rows] == [(10, 3)]
+    assert len(open(out / f"seed{seed}" / "machine.jsonl").readlines()) == 1  # each seed's run dir too
     assert rows[0]["compile_s"] > 0  # one program for both seeds, its compile time in each
   q3, q4 = (np.load(out / f"seed{s}" / "policy.npz")["q/params/head/kernel"] for s in (3, 4))
   assert not np.allclose(q3, q4)
