@@ -46,9 +46,10 @@ def _write_config(path: str, config: RunConfig):
     json.dump(config.to_dict(), f, indent=1)
 
 
-def _note_machine(dirs: list[str], env, resumed: bool):
+def _note_machine(dirs: list[str], env, resumed: bool, started: float):
   """One line per start of the run (a resumed run may be on another machine) in machine.jsonl."""
-  row = dict(started=time.strftime("%Y-%m-%dT%H:%M:%S%z"), resumed=resumed, **machine.describe(env))
+  row = dict(started=time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started)), resumed=resumed,
+             **machine.describe(env))
   for d in dirs:
     with open(os.path.join(d, "machine.jsonl"), "a") as f:
       f.write(json.dumps(row) + "\n")
@@ -144,7 +145,7 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
                              lambda need, free: _memory_advice(config, need, free), mesh.devices.flat[0])
     return executable, compile_s
 
-  _note_machine(list(dict.fromkeys([run_dir, *dirs])), env, resume)
+  _note_machine(list(dict.fromkeys([run_dir, *dirs])), env, resume, t_start)
   tb = _TensorBoard(run_dir)
   start_it = int(jax.numpy.max(state.iteration))
   progress = progress_cls(tc.iterations, start_it, quiet)
