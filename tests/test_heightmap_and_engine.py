@@ -114,8 +114,8 @@ def _c_engine_push(env, state, action, shift=(0.0, 0.0)):
 # cuboid towards +y, on default physics.
 PUSH_PLACEMENTS = {0: (0.0, 0.0, 0.2), 1: (0.03, -0.09, 0.0)}
 PUSH_ACTIONS = ([0, 16, 11], [1, 5, 18])
-# The two tests of these pushes in one test process (--dist loadgroup): the second reuses the
-# first's compiled default-physics push instead of compiling it again beside it.
+# The two tests of these pushes in one test process (--dist loadgroup): on a CPU the second
+# reuses the first's compiled default-physics push instead of compiling it again beside it.
 DEFAULT_PHYSICS_PUSH = pytest.mark.xdist_group("default_physics_push")
 
 
@@ -160,7 +160,10 @@ def test_solver_without_control_flow_is_mjx_solver_unrolled():
   solver on the two pushes above: the same object positions to float rounding (a prototype
   measured 4 nm), and no while loop or cond left in the step, where MJX's own has them."""
   import jax
-  stock = default_physics_env11(solver_without_control_flow=False)
+  # MJX's own loops: on a CPU the default, i.e. the C-engine test's env, whose compiled push
+  # this test reuses (same xdist group); elsewhere set explicitly
+  on_gpu = jax.default_backend() == "gpu"
+  stock = default_physics_env11(**({"solver_without_control_flow": False} if on_gpu else {}))
   masked = default_physics_env11(solver_without_control_flow=True)
   actions = [np.array(a, np.int32) for a in PUSH_ACTIONS]
   positions, control_flow = [], []
