@@ -7,10 +7,7 @@ import time
 
 import jax
 
-
-def device_name() -> str:
-  d = jax.devices()[0]
-  return getattr(d, "device_kind", d.platform)
+from mjxsort.machine import device_name
 
 
 def git_commit() -> str:

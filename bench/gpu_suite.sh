@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|k|l -> one JSONL file per bench (+ the heuristic's results)
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|k|l -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
 #   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
 #   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step
 #      (per part: act, env_step/physics, env_step/heightmap, replay, update; 2 iterations traced)
 #   q: the thesis-size update (224 x 224, batch 15) profiled per kernel; the `fast` update with the
 #      joint s/s' forward and at batch 128
+#   t: the default configuration's (thesis preset: 1 scene, 1 update of batch 15, 224 x 224, float32)
+#      training iteration, timed and profiled per part (act, env_step/physics, env_step/heightmap,
+#      replay, update; 5 iterations traced): where a 40,000-iteration run's time goes
 #   k: the `fast` chunk's cold compile time as it is and with --pad-acting (acting with the update's
 #      convolution shapes), each in its own process with no compilation cache
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
@@ -15,8 +18,8 @@
 #      conditionals, and with one solver iteration (a diagnostic of where a launch-bound push
 #      spends its time, not a default)
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|k|l}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|k|l}
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|k|l}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|k|l}
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -44,6 +47,11 @@ if [ "$part" = l ]; then
   run 60 env_latency_graphs_loops env XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE \
     python3 bench/env_speed.py --batches 1
   run 60 env_latency_solver1 python3 bench/env_speed.py --batches 1 --set solver_iterations=1 --set ls_iterations=1
+  exit 0
+fi
+if [ "$part" = t ]; then
+  run 400 train_thesis_profile python3 bench/train_speed.py --preset thesis --n-envs 1 --updates 1 \
+    --dtype float32 --chunk 20 --profile /tmp/profile-train-thesis --profile-iterations 5
   exit 0
 fi
 if [ "$part" = p ]; then
