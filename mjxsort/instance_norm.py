@@ -48,14 +48,12 @@ def _bwd(eps, relu, res, dy):
   dy = dy.astype(jnp.float32)
   if relu:
     dy = jnp.where(xhat * scale + bias > 0, dy, 0.0)
-  # two full-size reductions per (sample, channel), shared by all three gradients (XLA fuses
-  # them into one pass); dscale, dbias and the mean terms of dx are their sums and scalings
-  sum_dy = jnp.sum(dy, axis=_AXES, keepdims=True)
-  sum_dy_xhat = jnp.sum(dy * xhat, axis=_AXES, keepdims=True)
-  n = x.shape[1] * x.shape[2]
-  dscale = jnp.sum(sum_dy_xhat, axis=(0, 1, 2))
-  dbias = jnp.sum(sum_dy, axis=(0, 1, 2))
-  dx = (rstd * scale) * (dy - sum_dy / n - xhat * (sum_dy_xhat / n))
+  dscale = jnp.sum(dy * xhat, axis=(0, 1, 2))
+  dbias = jnp.sum(dy, axis=(0, 1, 2))
+  g = dy * scale
+  g_mean = jnp.mean(g, axis=_AXES, keepdims=True)
+  gx_mean = jnp.mean(g * xhat, axis=_AXES, keepdims=True)
+  dx = rstd * (g - g_mean - xhat * gx_mean)
   return dx.astype(x.dtype), dscale.astype(scale.dtype), dbias.astype(bias.dtype)
 
 
