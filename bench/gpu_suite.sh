@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|k|l -> one JSONL file per bench (+ the heuristic's results)
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|l -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
 #   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
 #   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step
@@ -10,6 +10,9 @@
 #   t: the default configuration's (thesis preset: 1 scene, 1 update of batch 15, 224 x 224, float32)
 #      training iteration, timed and profiled per part (act, env_step/physics, env_step/heightmap,
 #      replay, update; 5 iterations traced): where a 40,000-iteration run's time goes
+#   n: the `fast` update (batch 32) as it is and with 9dab110's instance-norm backward (two full-size
+#      reductions per activation instead of four; reverted for now: a `git archive` of that commit),
+#      each in its own process; then batch 128 (what a larger batch costs against more updates)
 #   k: the `fast` chunk's cold compile time as it is and with --pad-acting (acting with the update's
 #      convolution shapes), each in its own process with no compilation cache
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
@@ -18,8 +21,8 @@
 #      conditionals, and with one solver iteration (a diagnostic of where a launch-bound push
 #      spends its time, not a default)
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|k|l}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|k|l}
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|l}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|l}
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -52,6 +55,15 @@ fi
 if [ "$part" = t ]; then
   run 400 train_thesis_profile python3 bench/train_speed.py --preset thesis --n-envs 1 --updates 1 \
     --dtype float32 --chunk 20 --profile /tmp/profile-train-thesis --profile-iterations 5
+  exit 0
+fi
+if [ "$part" = n ]; then
+  two=/tmp/mjxsort-9dab110
+  rm -rf "$two"; mkdir -p "$two" && git archive 9dab110 | tar -x -C "$two"
+  run 200 learner_64_b32_norm_four python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act ""
+  run 200 learner_64_b32_norm_two env PYTHONPATH="$two:${PYTHONPATH:-}" python3 "$two/bench/learner_speed.py" \
+    --size 64 --batches 32 --dtypes bfloat16 --act ""
+  run 170 learner_64_b128 python3 bench/learner_speed.py --size 64 --batches 128 --dtypes bfloat16 --act ""
   exit 0
 fi
 if [ "$part" = p ]; then
