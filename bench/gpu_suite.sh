@@ -23,6 +23,7 @@
 set -u
 out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|l}
 part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|l}
+case "$part" in a|b|c|p|q|t|n|k|l) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|k|l)" >&2; exit 2 ;; esac
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
