@@ -6,7 +6,7 @@
 #   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step
 #      (per part: act, env_step/physics, env_step/heightmap, replay, update; 2 iterations traced)
 #   q: the thesis-size update (224 x 224, batch 15) profiled per kernel; the `fast` update with the
-#      joint s/s' forward and at batch 128
+#      joint s/s' forward (its batch-128 line is part n's)
 #   t: the default configuration's (thesis preset: 1 scene, 1 update of batch 15, 224 x 224, float32)
 #      training iteration, timed and profiled per part (act, env_step/physics, env_step/heightmap,
 #      replay, update; 5 iterations traced): where a 40,000-iteration run's time goes
@@ -79,7 +79,6 @@ if [ "$part" = q ]; then
     --profile /tmp/profile-learner-224
   run 170 learner_64_joint python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act "" \
     --next-forward joint
-  run 150 learner_64_b128 python3 bench/learner_speed.py --size 64 --batches 128 --dtypes bfloat16 --act ""
   exit 0
 fi
 if [ "$part" = c ]; then

@@ -162,8 +162,10 @@ def test_solver_without_control_flow_is_mjx_solver_unrolled():
   import jax
   # MJX's own loops: on a CPU the default, i.e. the C-engine test's env, whose compiled push
   # this test reuses (same xdist group); elsewhere set explicitly
-  on_gpu = jax.default_backend() == "gpu"
-  stock = default_physics_env11(**({"solver_without_control_flow": False} if on_gpu else {}))
+  if jax.default_backend() == "gpu":
+    stock = default_physics_env11(solver_without_control_flow=False)
+  else:
+    stock = default_physics_env11()
   masked = default_physics_env11(solver_without_control_flow=True)
   actions = [np.array(a, np.int32) for a in PUSH_ACTIONS]
   positions, control_flow = [], []
