@@ -12,7 +12,8 @@
 #      replay, update; 5 iterations traced): where a 40,000-iteration run's time goes
 #   n: the `fast` update (batch 32) as it is and with 9dab110's instance-norm backward (two full-size
 #      reductions per activation instead of four; reverted for now: a `git archive` of that commit),
-#      each in its own process; then batch 128 (what a larger batch costs against more updates)
+#      each in its own process; then batch 128 (what a larger batch costs against more updates);
+#      NORM_TWO_TREE=DIR takes 9dab110's tree from DIR instead of `git archive`
 #   k: the `fast` chunk's cold compile time as it is and with --pad-acting (acting with the update's
 #      convolution shapes), each in its own process with no compilation cache
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
@@ -59,8 +60,13 @@ if [ "$part" = t ]; then
   exit 0
 fi
 if [ "$part" = n ]; then
-  two=/tmp/mjxsort-9dab110
-  rm -rf "$two"; mkdir -p "$two" && git archive 9dab110 | tar -x -C "$two"
+  # 9dab110's tree: NORM_TWO_TREE if given (e.g. `git archive 9dab110 | tar -x -C .ab/two`, carried
+  # to a machine whose copy of the checkout has no git history), else from this checkout's history
+  two=${NORM_TWO_TREE:-/tmp/mjxsort-9dab110}
+  if [ -z "${NORM_TWO_TREE:-}" ]; then
+    rm -rf "$two"; mkdir -p "$two" && git archive 9dab110 | tar -x -C "$two"
+  fi
+  [ -f "$two/bench/learner_speed.py" ] || { echo "bench/gpu_suite.sh n: no 9dab110 tree in $two" >&2; exit 2; }
   run 200 learner_64_b32_norm_four python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act ""
   run 200 learner_64_b32_norm_two env PYTHONPATH="$two:${PYTHONPATH:-}" python3 "$two/bench/learner_speed.py" \
     --size 64 --batches 32 --dtypes bfloat16 --act ""

@@ -194,6 +194,9 @@ def test_masked_solver_defaults_to_on_for_gpus_only():
   from mjxsort.env.config import EnvConfig
   from mjxsort.env.solver_loops import masked_solver_for
   assert EnvConfig().solver_without_control_flow is None
+  for wrong in ("yes", 1, 0):  # a truthy string or number is not taken for a setting
+    with pytest.raises(ValueError, match="solver_without_control_flow must be True, False or None"):
+      EnvConfig(solver_without_control_flow=wrong)
   assert [masked_solver_for(None, b) for b in ("gpu", "cpu", "tpu")] == [True, False, False]
   assert [masked_solver_for(s, b) for s in (True, False) for b in ("gpu", "cpu")] == [True, True, False, False]
   assert default_physics_env11().masked_solver is (jax.default_backend() == "gpu")

@@ -127,6 +127,9 @@ class EnvConfig:
                  "reset_settle_steps", "max_no_change", "base_step_limit", "step_limit_per_sorted"):
       if getattr(self, name) < 0:
         raise ValueError(f"EnvConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+    if not (self.solver_without_control_flow is None or isinstance(self.solver_without_control_flow, bool)):
+      raise ValueError("EnvConfig.solver_without_control_flow must be True, False or None (by backend), "
+                       f"got {self.solver_without_control_flow!r}")
     if self.n_cubes + self.n_cuboids == 0:
       raise ValueError("EnvConfig needs at least one object slot (n_cubes + n_cuboids > 0)")
     if 2 * self.goal_region_width >= self.workspace_size:
