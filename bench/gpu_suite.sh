@@ -62,15 +62,17 @@ fi
 if [ "$part" = n ]; then
   # 9dab110's tree: NORM_TWO_TREE if given (e.g. `git archive 9dab110 | tar -x -C .ab/two`, carried
   # to a machine whose copy of the checkout has no git history), else from this checkout's history
-  two=${NORM_TWO_TREE:-/tmp/mjxsort-9dab110}
-  if [ -z "${NORM_TWO_TREE:-}" ]; then
-    rm -rf "$two"; mkdir -p "$two" && git archive 9dab110 | tar -x -C "$two"
+  if [ -n "${NORM_TWO_TREE:-}" ]; then
+    two=$NORM_TWO_TREE
+  else
+    two=/tmp/mjxsort-9dab110; rm -rf "$two"; mkdir -p "$two" && git archive 9dab110 | tar -x -C "$two"
   fi
   [ -f "$two/bench/learner_speed.py" ] || { echo "bench/gpu_suite.sh n: no 9dab110 tree in $two" >&2; exit 2; }
-  run 200 learner_64_b32_norm_four python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act ""
+  fast_update=(--size 64 --dtypes bfloat16 --act "")
+  run 200 learner_64_b32_norm_four python3 bench/learner_speed.py "${fast_update[@]}" --batches 32
   run 200 learner_64_b32_norm_two env PYTHONPATH="$two:${PYTHONPATH:-}" python3 "$two/bench/learner_speed.py" \
-    --size 64 --batches 32 --dtypes bfloat16 --act ""
-  run 170 learner_64_b128 python3 bench/learner_speed.py --size 64 --batches 128 --dtypes bfloat16 --act ""
+    "${fast_update[@]}" --batches 32
+  run 170 learner_64_b128 python3 bench/learner_speed.py "${fast_update[@]}" --batches 128
   exit 0
 fi
 if [ "$part" = p ]; then
