@@ -60,7 +60,7 @@ if [ "$part" = t ]; then
   exit 0
 fi
 if [ "$part" = n ]; then
-  # 9dab110's tree: NORM_TWO_TREE if given (e.g. `git archive 9dab110 | tar -x -C .ab/two`, carried
+  # 9dab110's tree: NORM_TWO_TREE if given (e.g. `git archive 9dab110 | tar -x -C DIR`, carried
   # to a machine whose copy of the checkout has no git history), else from this checkout's history
   if [ -n "${NORM_TWO_TREE:-}" ]; then
     two=$NORM_TWO_TREE
