@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The GPU runs behind docs/RESULTS.md, each part one command of under 10 minutes on one H100/H200.
 # Usage: bash bench/gpu_results.sh OUT_DIR train [train.py flags, e.g. --preset fast --gamma 0.99]
-#          -> OUT_DIR/run.tar, or one seedN.tar per seed of an --n-seeds run (each file < 16 MiB)
+#          -> OUT_DIR/run.tar, or one seedN.tar per seed of an --n-seeds run (each file < 16 MiB),
+#          and with --snapshot-interval the snapshots in snapshots1.tar, snapshots2.tar, ...
 #        bash bench/gpu_results.sh OUT_DIR eval RUN_DIR [evaluate.py flags...] -> OUT_DIR/eval.tar.gz
 #        bash bench/gpu_results.sh OUT_DIR train-eval MINUTES [train.py flags] [-- evaluate.py flags]
 #          -> both of the above in one command: training stops by MINUTES (at most 6, so that the
@@ -36,11 +37,27 @@ if [ "$part" = train ] || [ "$part" = train-eval ]; then
     --time-limit "$minutes" "$@" 2> "$out/train_stderr.txt"
   echo "train.py exit $?" >> "$out/train_stderr.txt"
   if ls -d "$run"/seed* > /dev/null 2>&1; then
-    for d in "$run"/seed*; do tar -cf "$out/$(basename "$d").tar" -C "$d" . 2>> "$out/train_stderr.txt"; done
+    for d in "$run"/seed*; do
+      tar -cf "$out/$(basename "$d").tar" -C "$d" --exclude snapshots . 2>> "$out/train_stderr.txt"
+    done
     cp "$run/config.json" "$out/"; cp "$run/learning_curve.png" "$out/" 2>/dev/null
   else
-    tar -cf "$out/run.tar" -C "$run" --exclude checkpoint . 2>> "$out/train_stderr.txt"
+    tar -cf "$out/run.tar" -C "$run" --exclude checkpoint --exclude snapshots . 2>> "$out/train_stderr.txt"
   fi
+  # --snapshot-interval's policies (a few MB each at 64 x 64 and more) in tars of at most 15 MiB,
+  # since no file over 16 MiB comes back: snapshots1.tar, snapshots2.tar, ... (paths kept)
+  (cd "$run" && python3 - "$out" 2>> "$out/train_stderr.txt" <<'PY'
+import glob, os, subprocess, sys
+packs, size = [[]], 0
+for d in sorted(glob.glob("snapshots/*") + glob.glob("seed*/snapshots/*")):
+  n = sum(os.path.getsize(os.path.join(d, f)) for f in os.listdir(d))
+  if packs[-1] and size + n > 15 * 2**20:
+    packs, size = packs + [[]], 0
+  packs[-1].append(d); size += n
+for i, pack in enumerate(p for p in packs if p):
+  subprocess.run(["tar", "-cf", os.path.join(sys.argv[1], f"snapshots{i + 1}.tar"), *pack], check=True)
+PY
+  )
   cp "$run/metrics.jsonl" "$out/" 2>/dev/null
   for f in "$run"/metrics.jsonl "$run"/seed*/metrics.jsonl; do [ -f "$f" ] && echo "$f: $(tail -1 "$f")"; done
 fi

@@ -7,6 +7,8 @@ Run directory layout:
   checkpoint/state.npz     every leaf of the TrainState, replay included
   checkpoint/meta.json     iteration of the checkpoint
   seed<N>/                 with --n-seeds > 1: each seed's config.json, metrics.jsonl, policy.npz
+  snapshots/iteration-NNNNNN/  with a snapshot interval: config.json and policy.npz of that
+                           iteration (in each seed<N>/ with several seeds)
 Files are written to a temporary name and renamed, so a crash never leaves a half-written file.
 """
 
@@ -61,6 +63,17 @@ def side_by_side_seed_dirs(run_dir: str) -> list[str]:
     raise CheckpointError(f"{path}: expected a run configuration (an object with a 'train' object)")
   n = train.get("n_seeds", 1)
   return seed_dirs(run_dir, train.get("seed", 0), n) if n > 1 else []
+
+
+def save_snapshot(run_dir: str, iteration: int, q_params, mask_params) -> str:
+  """Keep the policy of this iteration as a run directory of its own (config.json + policy.npz)
+  under run_dir/snapshots/; returns its path."""
+  path = os.path.join(run_dir, "snapshots", f"iteration-{iteration:06d}")
+  os.makedirs(path, exist_ok=True)
+  save_policy(os.path.join(path, "policy.npz"), q_params, mask_params)
+  with open(os.path.join(run_dir, "config.json")) as f:
+    _atomic_json(os.path.join(path, "config.json"), json.load(f))
+  return path
 
 
 def save_state(run_dir: str, state, iteration: int):

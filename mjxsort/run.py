@@ -42,8 +42,18 @@ def load_mask_snapshot(agent, learner, path, map_size):
 
 
 def _write_config(path: str, config: RunConfig):
-  with open(os.path.join(path, "config.json"), "w") as f:
+  tmp = os.path.join(path, "config.json.tmp")
+  with open(tmp, "w") as f:
     json.dump(config.to_dict(), f, indent=1)
+  os.replace(tmp, os.path.join(path, "config.json"))  # a resume rewrites it: never half-written
+
+
+def _write_configs(run_dir: str, dirs: list[str], config: RunConfig):
+  """config.json of the run and, with several seeds, of each seed's directory (as its single run)."""
+  _write_config(run_dir, config)
+  tc = config.train
+  for i, d in enumerate(dirs if tc.n_seeds > 1 else []):
+    _write_config(d, dataclasses.replace(config, train=dataclasses.replace(tc, seed=tc.seed + i, n_seeds=1)))
 
 
 def _note_machine(dirs: list[str], env, resumed: bool, started: float):
@@ -103,15 +113,13 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
       print(f"error: {e}", file=sys.stderr)
       return 2
     print(f"resuming {run_dir} at iteration {int(jax.numpy.max(state.iteration))}", file=sys.stderr)
+    _write_configs(run_dir, dirs, config)  # the run goes on to the --iterations given now
   else:
     if os.path.isdir(run_dir):
       _empty(run_dir)  # --force: replace the old run's files
-    os.makedirs(run_dir, exist_ok=True)
-    _write_config(run_dir, config)
-    for i, d in enumerate(dirs if n_seeds > 1 else []):
-      os.makedirs(d)  # each seed's directory is a run directory of its own, for evaluate.py
-      _write_config(d, dataclasses.replace(
-          config, train=dataclasses.replace(tc, seed=tc.seed + i, n_seeds=1)))
+    for d in dict.fromkeys([run_dir, *dirs]):
+      os.makedirs(d, exist_ok=True)  # each seed's directory is a run directory of its own, for evaluate.py
+    _write_configs(run_dir, dirs, config)
     if not config.agent.mask_snapshot:  # (its loading may still fail and return: no compile left running)
       # the chunk's program compiles in a thread (XLA releases the GIL) while the initial state's
       # own program compiles and runs: it needs only the state's shapes and shardings
@@ -190,6 +198,11 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
         learner = _seed_slice(state.learner, i, n_seeds)
         checkpoint.save_policy(os.path.join(d, "policy.npz"), learner.q_params, learner.mask_params)
       last_saved = it
+    si = tc.snapshot_interval
+    if si and it // si > (it - length) // si:  # this chunk crossed a multiple of the interval
+      for i, d in enumerate(dirs):
+        learner = _seed_slice(state.learner, i, n_seeds)
+        checkpoint.save_snapshot(d, it, learner.q_params, learner.mask_params)
     if out_of_time and it < tc.iterations:
       print(f"\nstopped at the time limit after iteration {it} of {tc.iterations}; "
             f"--resume {run_dir} continues", file=sys.stderr)

@@ -42,6 +42,10 @@ class TrainConfig:
   """Iterations per jitted chunk (one program for every chunk length), between host-side logging."""
   checkpoint_interval: int = 5000
   """Iterations between checkpoints (rounded up to whole chunks)."""
+  snapshot_interval: int = 0
+  """Every this many iterations (rounded up to whole chunks) also keep the policy of that moment in
+  snapshots/iteration-NNNNNN/ (config.json + policy.npz: a run directory for evaluate.py), so that
+  the test protocol can be run along one training run. 0: keep only the latest policy."""
   reset_pool_size: int = 64
   """Fresh scenes made at every chunk start; finished episodes continue from one of them."""
   seed: int = 0
@@ -62,8 +66,9 @@ class TrainConfig:
                  "checkpoint_interval", "reset_pool_size", "n_seeds"):
       if getattr(self, name) <= 0:
         raise ValueError(f"TrainConfig.{name} must be positive, got {getattr(self, name)}")
-    if self.n_devices < 0:
-      raise ValueError(f"TrainConfig.n_devices must be >= 0, got {self.n_devices}")
+    for name in ("n_devices", "snapshot_interval"):
+      if getattr(self, name) < 0:
+        raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
 
 
 @dataclasses.dataclass(frozen=True)

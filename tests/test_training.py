@@ -40,9 +40,10 @@ def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
   stopped after its first chunk and resumed ends bit for bit where the uninterrupted run ends."""
   full = tmp_path / "full"
   part = tmp_path / "part"
-  assert _cli(SMALL_FLAGS + ["--iterations", "25", "--out-dir", str(full)]).returncode == 0
+  snap = ["--snapshot-interval", "10"]
+  assert _cli(SMALL_FLAGS + snap + ["--iterations", "25", "--out-dir", str(full)]).returncode == 0
   # a time limit that has passed after the first chunk: stops there with a checkpoint
-  r = _cli(SMALL_FLAGS + ["--iterations", "25", "--time-limit", "1e-4", "--out-dir", str(part)])
+  r = _cli(SMALL_FLAGS + snap + ["--iterations", "25", "--time-limit", "1e-4", "--out-dir", str(part)])
   assert r.returncode == 0, r.stderr
   assert "stopped at the time limit after iteration 10 of 25" in r.stderr
   with open(part / "checkpoint" / "meta.json") as f:
@@ -56,9 +57,29 @@ def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
       np.testing.assert_array_equal(a[k], b[k], err_msg=k)
   rows = [json.loads(line) for line in open(part / "metrics.jsonl")]
   assert [r["iteration"] for r in rows] == [10, 20, 25]
-  # each start of the run notes what it ran on, the resumed one appended
+  # policy snapshots at the multiples of 10 that a chunk reached, the same in the resumed run
+  for run in (full, part):
+    assert sorted(os.listdir(run / "snapshots")) == ["iteration-000010", "iteration-000020"]
+  with np.load(full / "snapshots" / "iteration-000020" / "policy.npz") as a, \
+       np.load(part / "snapshots" / "iteration-000020" / "policy.npz") as b, \
+       np.load(full / "snapshots" / "iteration-000010" / "policy.npz") as early, \
+       np.load(full / "policy.npz") as last:
+    assert a.files == b.files == last.files
+    for k in a.files:
+      np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    trained = [k for k in a.files if not np.array_equal(early[k], a[k])]
+    assert trained and any(not np.array_equal(a[k], last[k]) for k in a.files)
+  # resumed with more iterations, the run goes on and its config.json says how far
+  r = _cli(["--resume", str(part), "--iterations", "30", "--quiet"])
+  assert r.returncode == 0, r.stderr
+  assert [json.loads(line)["iteration"] for line in open(part / "metrics.jsonl")] == [10, 20, 25, 30]
+  with open(part / "config.json") as f:
+    assert json.load(f)["train"]["iterations"] == 30
+  assert sorted(os.listdir(part / "snapshots")) == ["iteration-000010", "iteration-000020", "iteration-000030"]
+  # each start of the run notes what it ran on, the resumed ones appended
   starts = [json.loads(line) for line in open(part / "machine.jsonl")]
-  assert [(m["resumed"], m["backend"], m["masked_solver"]) for m in starts] == [(False, "cpu", False), (True, "cpu", False)]
+  assert [(m["resumed"], m["backend"], m["masked_solver"]) for m in starts] == [
+      (False, "cpu", False), (True, "cpu", False), (True, "cpu", False)]
   assert starts[0]["versions"]["mujoco-mjx"] == "3.17.0" and starts[0]["n_devices"] >= 1
   rows = [json.loads(line) for line in open(full / "metrics.jsonl")]
   assert [r["iteration"] for r in rows] == [10, 20, 25]
@@ -88,7 +109,8 @@ def _initial_state(config):
 @SMALL_RUN_PROGRAMS
 def test_vmapped_seeds_start_as_the_single_runs_of_their_seeds(tmp_path):
   out = tmp_path / "seeds"
-  r = _cli(SMALL_FLAGS + ["--iterations", "10", "--seed", "3", "--n-seeds", "2", "--out-dir", str(out)])
+  r = _cli(SMALL_FLAGS + ["--iterations", "10", "--seed", "3", "--n-seeds", "2", "--snapshot-interval", "5",
+                          "--out-dir", str(out)])
   assert r.returncode == 0, r.stderr
   assert (out / "checkpoint" / "state.npz").exists() and (out / "learning_curve.png").exists()
   for seed in (3, 4):
@@ -102,6 +124,12 @@ def test_vmapped_seeds_start_as_the_single_runs_of_their_seeds(tmp_path):
   q3, q4 = (np.load(out / f"seed{s}" / "policy.npz")["q/params/head/kernel"] for s in (3, 4))
   assert not np.allclose(q3, q4)
   from mjxsort import evaluation
+  # each seed's snapshot is a single run of that seed that evaluate.py loads
+  snapshot = out / "seed4" / "snapshots" / "iteration-000010"
+  assert not (out / "snapshots").exists()
+  config, q, _ = evaluation.load_run(str(snapshot))
+  assert (config.train.seed, config.train.n_seeds) == (4, 1)
+  np.testing.assert_array_equal(np.asarray(q["params"]["head"]["kernel"]), q4)
   with pytest.raises(checkpoint.CheckpointError, match="seed3.*seed4"):
     evaluation.load_run(str(out))
   # Each vmapped run starts exactly where the single run of its seed starts. (Their trajectories
