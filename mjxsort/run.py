@@ -112,7 +112,12 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
     except checkpoint.CheckpointError as e:
       print(f"error: {e}", file=sys.stderr)
       return 2
-    print(f"resuming {run_dir} at iteration {int(jax.numpy.max(state.iteration))}", file=sys.stderr)
+    at = int(jax.numpy.max(state.iteration))
+    if tc.iterations < at:
+      print(f"error: --resume {run_dir}: the run is at iteration {at}, past --iterations {tc.iterations}",
+            file=sys.stderr)
+      return 2
+    print(f"resuming {run_dir} at iteration {at}", file=sys.stderr)
     _write_configs(run_dir, dirs, config)  # the run goes on to the --iterations given now
   else:
     if os.path.isdir(run_dir):

@@ -69,6 +69,11 @@ def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
       np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     trained = [k for k in a.files if not np.array_equal(early[k], a[k])]
     assert trained and any(not np.array_equal(a[k], last[k]) for k in a.files)
+  # fewer iterations than it has done: refused, the run directory left as it was
+  before = {f: open(part / f, "rb").read() for f in ("config.json", "metrics.jsonl", "policy.npz")}
+  r = _cli(["--resume", str(part), "--iterations", "20", "--quiet"])
+  assert r.returncode == 2 and "at iteration 25, past --iterations 20" in r.stderr, r.stderr
+  assert before == {f: open(part / f, "rb").read() for f in before}
   # resumed with more iterations, the run goes on and its config.json says how far
   r = _cli(["--resume", str(part), "--iterations", "30", "--quiet"])
   assert r.returncode == 0, r.stderr
