@@ -32,7 +32,8 @@ def _atomic_savez(path, arrays: dict):
   os.replace(tmp, path)
 
 
-def _atomic_json(path, obj):
+def write_json(path, obj):
+  """obj as JSON in path, written to a temporary name and renamed."""
   tmp = path + ".tmp"
   with open(tmp, "w") as f:
     json.dump(obj, f, indent=1)
@@ -72,7 +73,7 @@ def save_snapshot(run_dir: str, iteration: int, q_params, mask_params) -> str:
   os.makedirs(path, exist_ok=True)
   save_policy(os.path.join(path, "policy.npz"), q_params, mask_params)
   with open(os.path.join(run_dir, "config.json")) as f:
-    _atomic_json(os.path.join(path, "config.json"), json.load(f))
+    write_json(os.path.join(path, "config.json"), json.load(f))
   return path
 
 
@@ -81,7 +82,7 @@ def save_state(run_dir: str, state, iteration: int):
   os.makedirs(d, exist_ok=True)
   leaves = jax.tree.leaves(jax.device_get(state))
   _atomic_savez(os.path.join(d, "state.npz"), {f"leaf_{i:05d}": np.asarray(x) for i, x in enumerate(leaves)})
-  _atomic_json(os.path.join(d, "meta.json"), {"iteration": int(iteration), "n_leaves": len(leaves)})
+  write_json(os.path.join(d, "meta.json"), {"iteration": int(iteration), "n_leaves": len(leaves)})
 
 
 def load_state(run_dir: str, template):

@@ -42,10 +42,7 @@ def load_mask_snapshot(agent, learner, path, map_size):
 
 
 def _write_config(path: str, config: RunConfig):
-  tmp = os.path.join(path, "config.json.tmp")
-  with open(tmp, "w") as f:
-    json.dump(config.to_dict(), f, indent=1)
-  os.replace(tmp, os.path.join(path, "config.json"))  # a resume rewrites it: never half-written
+  checkpoint.write_json(os.path.join(path, "config.json"), config.to_dict())  # a resume rewrites it
 
 
 def _write_configs(run_dir: str, dirs: list[str], config: RunConfig):
@@ -197,17 +194,19 @@ def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progr
     next_length = min(tc.chunk_iterations, tc.iterations - it)
     out_of_time = (time_limit_s is not None
                    and time.time() - t_start + wall * next_length / length > time_limit_s)
-    if it - last_saved >= tc.checkpoint_interval or it >= tc.iterations or out_of_time:
-      checkpoint.save_state(run_dir, state, it)
-      for i, d in enumerate(dirs):
-        learner = _seed_slice(state.learner, i, n_seeds)
-        checkpoint.save_policy(os.path.join(d, "policy.npz"), learner.q_params, learner.mask_params)
-      last_saved = it
+    save = it - last_saved >= tc.checkpoint_interval or it >= tc.iterations or out_of_time
     si = tc.snapshot_interval
-    if si and it // si > (it - length) // si:  # this chunk crossed a multiple of the interval
-      for i, d in enumerate(dirs):
-        learner = _seed_slice(state.learner, i, n_seeds)
-        checkpoint.save_snapshot(d, it, learner.q_params, learner.mask_params)
+    snapshot = si and it // si > (it - length) // si  # this chunk crossed a multiple of the interval
+    if save:
+      checkpoint.save_state(run_dir, state, it)
+      last_saved = it
+    for i, d in enumerate(dirs if save or snapshot else []):
+      learner = _seed_slice(state.learner, i, n_seeds)
+      policy = jax.device_get((learner.q_params, learner.mask_params))  # once for both files
+      if save:
+        checkpoint.save_policy(os.path.join(d, "policy.npz"), *policy)
+      if snapshot:
+        checkpoint.save_snapshot(d, it, *policy)
     if out_of_time and it < tc.iterations:
       print(f"\nstopped at the time limit after iteration {it} of {tc.iterations}; "
             f"--resume {run_dir} continues", file=sys.stderr)
