@@ -126,8 +126,7 @@ def _evaluate_policies(args, policy: str, seed_runs, eval_config, scene_list, ou
     return _evaluate(args, policy, eval_config, scene_list, out)
   # several seeds trained side by side: each evaluated on its own, then mean +- std over seeds
   results = {}
-  for d in seed_runs:
-    name = os.path.basename(d)
+  for d, name in zip(seed_runs, output_names(seed_runs)):
     code = _evaluate(args, d, eval_config, scene_list, os.path.join(out, name))
     if code:
       return code
@@ -194,10 +193,22 @@ def _separate_runs(args) -> list[str]:
       raise ValueError(f"--policy {d}: several policies must all be run directories (config.json)")
     if checkpoint.side_by_side_seed_dirs(d):
       raise ValueError(f"--policy {d} holds several seeds itself; give its seed directories instead")
-  names = [os.path.basename(os.path.normpath(d)) for d in runs]
-  if len(set(names)) < len(names):
-    raise ValueError(f"--policy directories need distinct names for their outputs, got {names}")
+  output_names(runs)  # refuses the same directory twice
   return list(runs)
+
+
+def output_names(dirs) -> list[str]:
+  """One output name per run directory: the shortest ending of the paths that tells them apart,
+  its parts joined by '-' (run/seed0/snapshots/iteration-001000 and run/seed1/... become
+  seed0-snapshots-iteration-001000 and seed1-...), so seeds' snapshots of one stage do not clash."""
+  parts = [os.path.abspath(d).strip(os.sep).split(os.sep) for d in dirs]
+  if len({tuple(p) for p in parts}) < len(parts):
+    raise ValueError(f"--policy names a directory more than once: {list(dirs)}")
+  for k in range(1, max(len(p) for p in parts) + 1):
+    names = ["-".join(p[-k:]) for p in parts]
+    if len(set(names)) == len(names):
+      return names
+  return [f"{i}-{n}" for i, n in enumerate(names)]  # paths that join alike ("a-b/c", "a/b-c")
 
 
 def _metric_fields(result: dict) -> dict:

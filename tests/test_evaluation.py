@@ -316,6 +316,20 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
   assert r.returncode == 2 and "must all be run directories" in r.stderr
 
 
+def test_several_policies_are_named_by_the_shortest_path_ending_that_tells_them_apart():
+  from mjxsort import evaluate_cli
+  # two seeds' snapshots of one stage share their last name: the seed directory tells them apart
+  snap = lambda s: f"/r/run/seed{s}/snapshots/iteration-001000"
+  assert evaluate_cli.output_names([snap(0), snap(1)]) == [
+      "seed0-snapshots-iteration-001000", "seed1-snapshots-iteration-001000"]
+  assert evaluate_cli.output_names(["/r/a/seed0", "/r/b/seed1/"]) == ["seed0", "seed1"]
+  assert evaluate_cli.output_names(["/r/a/seed0", "/r/b/seed0"]) == ["a-seed0", "b-seed0"]
+  # a path that is the ending of another keeps its own parts
+  assert evaluate_cli.output_names(["/x/run", "/y/x/run"]) == ["x-run", "y-x-run"]
+  with pytest.raises(ValueError, match="more than once"):
+    evaluate_cli.output_names(["/r/a/seed0", "/r/a/./seed0"])
+
+
 @SMALL_RUN_PROGRAMS
 def test_policies_of_one_configuration_run_one_compiled_program(tiny_checkpoint):
   # the scenes and settings of the adaptation test's "frozen" evaluation: its program, if it ran
