@@ -41,16 +41,14 @@ def load_mask_snapshot(agent, learner, path, map_size):
   return learner.replace(mask_params=mask, mask_opt=agent.mask_tx.init(mask))
 
 
-def _write_config(path: str, config: RunConfig):
-  checkpoint.write_json(os.path.join(path, "config.json"), config.to_dict())  # a resume rewrites it
-
-
 def _write_configs(run_dir: str, dirs: list[str], config: RunConfig):
-  """config.json of the run and, with several seeds, of each seed's directory (as its single run)."""
-  _write_config(run_dir, config)
+  """config.json of the run and, with several seeds, of each seed's directory (as its single run);
+  written atomically, since a resume rewrites them."""
   tc = config.train
-  for i, d in enumerate(dirs if tc.n_seeds > 1 else []):
-    _write_config(d, dataclasses.replace(config, train=dataclasses.replace(tc, seed=tc.seed + i, n_seeds=1)))
+  seeds = [(d, dataclasses.replace(config, train=dataclasses.replace(tc, seed=tc.seed + i, n_seeds=1)))
+           for i, d in enumerate(dirs if tc.n_seeds > 1 else [])]
+  for d, c in [(run_dir, config), *seeds]:
+    checkpoint.write_json(os.path.join(d, "config.json"), c.to_dict())
 
 
 def _note_machine(dirs: list[str], env, resumed: bool, started: float):
