@@ -26,20 +26,29 @@ def seeds(d):
     return [r["complete_pct"] for r in json.load(f)["per_seed"].values()]
 
 
-fig, ax = plt.subplots(figsize=(6, 4.5))
-for i, (label, sets) in enumerate(runs.items()):
-  for name, style in (("protocol-2", "-o"), ("validation-2", ":s")):
-    its = [it for it, d in sorted(sets[name].items()) if os.path.exists(f"{d}/results.json")]
-    values = np.array([seeds(sets[name][it]) for it in its])
-    ax.plot(its, values.mean(1), style, color=f"C{i}", label=f"{label}, {name}")
-    if name == "protocol-2":
-      ax.fill_between(its, values.min(1), values.max(1), color=f"C{i}", alpha=0.2)
-ax.axhline(92.5, color="gray", lw=1, ls="--", label="heuristic, protocol-2")
-ax.set_xlabel("iteration (8 scenes, 2 updates of 15 each)")
-ax.set_ylabel("complete %, mean of seeds 0-1 (band: protocol-2 range)")
-ax.set_xticks([1000, 2000, 3000, 4000])
-ax.set_ylim(0, 100)
-ax.legend(fontsize=7, loc="lower right")
-fig.tight_layout()
-fig.savefig(f"{here}/protocol.png", dpi=100)
-print(f"wrote {here}/protocol.png")
+def plot(runs, out, figsize=(6, 4.5)):
+  """Each run's completion per stage on both scene sets (the mean of its seeds; band: the
+  protocol-2 range); a scene set with no evaluation yet is left out."""
+  fig, ax = plt.subplots(figsize=figsize)
+  for i, (label, sets) in enumerate(runs.items()):
+    for name, style in (("protocol-2", "-o"), ("validation-2", ":s")):
+      its = [it for it, d in sorted(sets[name].items()) if os.path.exists(f"{d}/results.json")]
+      if not its:
+        continue
+      values = np.array([seeds(sets[name][it]) for it in its])
+      ax.plot(its, values.mean(1), style, color=f"C{i}", label=f"{label}, {name}")
+      if name == "protocol-2":
+        ax.fill_between(its, values.min(1), values.max(1), color=f"C{i}", alpha=0.2)
+  ax.axhline(92.5, color="gray", lw=1, ls="--", label="heuristic, protocol-2")
+  ax.set_xlabel("iteration (8 scenes, 2 updates of 15 each)")
+  ax.set_ylabel("complete %, mean of seeds 0-1 (band: protocol-2 range)")
+  ax.set_xticks([1000, 2000, 3000, 4000])
+  ax.set_ylim(0, 100)
+  ax.legend(fontsize=7, loc="lower right")
+  fig.tight_layout()
+  fig.savefig(out, dpi=100)
+  print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+  plot(runs, f"{here}/protocol.png")
