@@ -26,7 +26,7 @@ def seeds(d):
     return [r["complete_pct"] for r in json.load(f)["per_seed"].values()]
 
 
-def plot(runs, out, figsize=(6, 4.5)):
+def plot(runs, out, figsize=(6, 4.5), xticks=(1000, 2000, 3000, 4000)):
   """Each run's completion per stage on both scene sets (the mean of its seeds; band: the
   protocol-2 range); a scene set with no evaluation yet is left out."""
   fig, ax = plt.subplots(figsize=figsize)
@@ -42,7 +42,7 @@ def plot(runs, out, figsize=(6, 4.5)):
   ax.axhline(92.5, color="gray", lw=1, ls="--", label="heuristic, protocol-2")
   ax.set_xlabel("iteration (8 scenes, 2 updates of 15 each)")
   ax.set_ylabel("complete %, mean of seeds 0-1 (band: protocol-2 range)")
-  ax.set_xticks([1000, 2000, 3000, 4000])
+  ax.set_xticks(xticks)
   ax.set_ylim(0, 100)
   ax.legend(fontsize=7, loc="lower right")
   fig.tight_layout()

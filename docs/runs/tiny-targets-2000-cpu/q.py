@@ -1,0 +1,43 @@
+"""q.png: predicted Q of the greedy pushes (mean_q) and the episodes' mean return of Double DQN,
+`--target plain`, `--target none` and Double DQN with the MSE loss at gamma 0.99 over the first
+2,000 iterations (seeds 0-1: mean and range), on a symmetric-log axis, since plain's values pass
+900 while Double DQN's stay under 14; below, the objects sorted per episode. Run in docs/runs: python tiny-targets-2000-cpu/q.py"""
+import matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from mjxsort.compare import load_seeds
+
+here = "tiny-targets-2000-cpu"
+runs = {"double (Double DQN, the default)": "tiny-iterations-4000-cpu/it4000_u2",
+        "plain (DQN with a target net)": f"{here}/plain_it2000",
+        "none (VPG's stored labels)": f"{here}/none_it2000",
+        "double, MSE loss": f"{here}/mse_it2000"}
+
+
+def series(run_dir, key, last=2000):
+  """(iterations, seeds x values) at the iterations every seed logged, up to `last`."""
+  seeds = [{r["iteration"]: r[key] for r in rows if r.get(key) is not None and r["iteration"] <= last}
+           for rows in load_seeds(run_dir)]
+  its = sorted(set.intersection(*(set(s) for s in seeds)))
+  return its, np.array([[s[i] for i in its] for s in seeds])
+
+
+fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True, height_ratios=(2, 1))
+for i, (label, run_dir) in enumerate(runs.items()):
+  for ax, key, style, text in ((top, "mean_q", "-", "predicted Q"), (top, "episode_return", ":", "episode return"),
+                               (bottom, "objects_sorted", "-", None)):
+    its, values = series(run_dir, key)
+    ax.plot(its, values.mean(0), style, color=f"C{i}", label=f"{label}: {text}" if text else label)
+    ax.fill_between(its, values.min(0), values.max(0), color=f"C{i}", alpha=0.15)
+top.axhline(14, color="gray", lw=1, ls="--", label="highest return any episode can have (14)")
+top.set_yscale("symlog", linthresh=10)
+top.set_ylabel("value (symmetric log above 10)")
+top.legend(fontsize=7, loc="upper left")
+bottom.set_ylabel("objects sorted per episode (of 2)")
+bottom.set_xlabel("iteration (8 scenes, 2 updates of 15 each; gamma 0.99)")
+bottom.legend(fontsize=7, loc="upper left")
+fig.tight_layout()
+fig.savefig(f"{here}/q.png", dpi=100)
+print(f"wrote {here}/q.png")
