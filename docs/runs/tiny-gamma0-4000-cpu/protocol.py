@@ -32,7 +32,7 @@ def plot(runs, out, figsize=(6, 4.5), xticks=(1000, 2000, 3000, 4000)):
   fig, ax = plt.subplots(figsize=figsize)
   for i, (label, sets) in enumerate(runs.items()):
     for name, style in (("protocol-2", "-o"), ("validation-2", ":s")):
-      its = [it for it, d in sorted(sets[name].items()) if os.path.exists(f"{d}/results.json")]
+      its = [it for it, d in sorted(sets.get(name, {}).items()) if os.path.exists(f"{d}/results.json")]
       if not its:
         continue
       values = np.array([seeds(sets[name][it]) for it in its])

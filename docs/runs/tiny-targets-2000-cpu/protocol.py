@@ -11,6 +11,5 @@ runs = {"double (Double DQN, Huber; the default)": {"protocol-2": {it: double[it
 for label, run in (("plain (DQN with a target net)", "plain"), ("none (VPG's stored labels)", "none"),
                    ("double, MSE loss", "mse")):
   runs[label] = {"protocol-2": {it: f"{here}/{run}_eval_protocol-2_{it:06d}" for it in (1000, 2000)}}
-for sets in runs.values():
-  sets["validation-2"] = {}  # not evaluated on the held-out scenes: no setting is chosen here
+# no validation-2 sets: no setting is chosen from these rows
 gamma0_section["plot"](runs, f"{here}/protocol.png", figsize=(6, 4.5), xticks=(1000, 2000))
