@@ -5,7 +5,8 @@ Why: on a GPU every trip of an XLA while loop (MJX's solver loop) and every `lax
 its line search) hands a predicate back to the host. At batch 1 a push takes 23.8 ms on an H200
 with MJX's 4 iterations and 8.9 ms with 1 (which skips the while loop); with this module's
 loops it takes 16.8 ms against 22.3 ms for MJX's own, and a batch of 4096 does 12,192 instead of
-10,545 pushes/s (docs/PERFORMANCE.md, thirty-second session). MJX has no switch for it, so while
+10,545 pushes/s (docs/PERFORMANCE.md, thirty-second session); on an H100 17.2 ms and 11,007
+pushes/s (forty-third session). MJX has no switch for it, so while
 a physics step is traced the two loops of MJX's solver module are swapped for the masked ones;
 the arithmetic per iteration is MJX's own. On a CPU, which has no such round trips, the masked
 loops only add work (every iteration runs after convergence too) and compile time, hence the
