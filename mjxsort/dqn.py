@@ -40,7 +40,8 @@ class AgentConfig:
   huber_delta: float = 1.0
   """Huber loss threshold."""
   target_update_interval: int = 250
-  """Hard target-net update every this many iterations."""
+  """Hard target-net update every this many iterations. The thesis does not state its period;
+  250 is ours (Stable Baselines3's DQN, which the thesis built on, defaults to 10,000 steps)."""
   learning_rate: float = 1e-3
   """Q-net SGD learning rate."""
   momentum: float = 0.9

@@ -24,20 +24,34 @@ def series(run_dir, key, last=2000):
   return its, np.array([[s[i] for i in its] for s in seeds])
 
 
-fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True, height_ratios=(2, 1))
-for i, (label, run_dir) in enumerate(runs.items()):
-  for ax, key, style, text in ((top, "mean_q", "-", "predicted Q"), (top, "episode_return", ":", "episode return"),
-                               (bottom, "objects_sorted", "-", None)):
-    its, values = series(run_dir, key)
-    ax.plot(its, values.mean(0), style, color=f"C{i}", label=f"{label}: {text}" if text else label)
-    ax.fill_between(its, values.min(0), values.max(0), color=f"C{i}", alpha=0.15)
-top.axhline(14, color="gray", lw=1, ls="--", label="highest return any episode can have (14)")
-top.set_yscale("symlog", linthresh=10)
-top.set_ylabel("value (symmetric log above 10)")
-top.legend(fontsize=7, loc="upper left")
-bottom.set_ylabel("objects sorted per episode (of 2)")
-bottom.set_xlabel("iteration (8 scenes, 2 updates of 15 each; gamma 0.99)")
-bottom.legend(fontsize=7, loc="upper left")
-fig.tight_layout()
-fig.savefig(f"{here}/q.png", dpi=100)
-print(f"wrote {here}/q.png")
+def draw(runs, panels):
+  """Each run's mean and range over its seeds, for each (axes, metric, line style, label suffix)."""
+  for i, (label, run_dir) in enumerate(runs.items()):
+    for ax, key, style, text in panels:
+      its, values = series(run_dir, key)
+      ax.plot(its, values.mean(0), style, color=f"C{i}", label=f"{label}: {text}" if text else label)
+      ax.fill_between(its, values.min(0), values.max(0), color=f"C{i}", alpha=0.15)
+
+
+def q_figure(runs, panels, out, top_label, x_label, bottom_legend=True):
+  """Predicted-Q panel on a symmetric-log axis above an objects-sorted panel; `panels(top, bottom)`
+  gives draw()'s panels."""
+  fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True, height_ratios=(2, 1))
+  draw(runs, panels(top, bottom))
+  top.axhline(14, color="gray", lw=1, ls="--", label="highest return any episode can have (14)")
+  top.set_yscale("symlog", linthresh=10)
+  top.set_ylabel(top_label)
+  top.legend(fontsize=7, loc="upper left")
+  bottom.set_ylabel("objects sorted per episode (of 2)")
+  bottom.set_xlabel(x_label)
+  if bottom_legend:
+    bottom.legend(fontsize=7, loc="upper left")
+  fig.tight_layout()
+  fig.savefig(out, dpi=100)
+  print(f"wrote {out}")
+
+
+if __name__ == "__main__":  # tiny-c0-target-period-cpu/q.py reuses q_figure()
+  q_figure(runs, lambda top, bottom: ((top, "mean_q", "-", "predicted Q"), (top, "episode_return", ":", "episode return"),
+                                      (bottom, "objects_sorted", "-", None)),
+           f"{here}/q.png", "value (symmetric log above 10)", "iteration (8 scenes, 2 updates of 15 each; gamma 0.99)")
