@@ -101,6 +101,15 @@ def save_learning_curves(path, records, keys=("completion_rate", "objects_sorted
   plt.close(fig)
 
 
+def seed_series(runs, key, x="iteration"):
+  """runs: [rows of seed 0, rows of seed 1, ...]. At the iterations every seed logged `key` at:
+  (xs, seeds x values), xs the iterations or, for another x field, the seeds' mean of it there."""
+  series = [{r["iteration"]: (r[x], r[key]) for r in rows if r.get(key) is not None} for rows in runs]
+  its = sorted(set.intersection(*(set(s) for s in series))) if series else []
+  xs = [float(np.mean([s[i][0] for s in series])) for i in its] if x != "iteration" else its
+  return xs, np.array([[s[i][1] for i in its] for s in series])
+
+
 def save_run_comparison(path, groups, keys=("completion_rate", "objects_sorted", "change_rate", "mean_q",
                                             "mean_target"), x="iteration"):
   """groups: {label: [rows of seed 0, rows of seed 1, ...]}: per label the mean over its seeds as a
@@ -113,13 +122,9 @@ def save_run_comparison(path, groups, keys=("completion_rate", "objects_sorted",
   fig, axes = plt.subplots(len(keys), 1, figsize=(6, 2.2 * len(keys)), squeeze=False, sharex=True)
   for ax, k in zip(axes[:, 0], keys):
     for label, runs in groups.items():
-      # the iterations every seed logged a value at
-      series = [{r["iteration"]: (r[x], r[k]) for r in rows if r.get(k) is not None} for rows in runs]
-      its = sorted(set.intersection(*(set(s) for s in series))) if series else []
-      if not its:
+      xs, ys = seed_series(runs, k, x)
+      if not xs:
         continue
-      xs = [float(np.mean([s[i][0] for s in series])) for i in its] if x != "iteration" else its
-      ys = np.array([[s[i][1] for i in its] for s in series])
       drawn[k][label] = (xs, ys.mean(axis=0), ys.min(axis=0), ys.max(axis=0))
       line, = ax.plot(xs, ys.mean(axis=0), label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
       if len(runs) > 1:

@@ -5,9 +5,9 @@
 import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-import numpy as np
 
 from mjxsort.compare import load_seeds
+from mjxsort.plots import seed_series
 
 here = "tiny-targets-2000-cpu"
 runs = {"double (Double DQN, the default)": "tiny-iterations-4000-cpu/it4000_u2",
@@ -18,10 +18,7 @@ runs = {"double (Double DQN, the default)": "tiny-iterations-4000-cpu/it4000_u2"
 
 def series(run_dir, key, last=2000):
   """(iterations, seeds x values) at the iterations every seed logged, up to `last`."""
-  seeds = [{r["iteration"]: r[key] for r in rows if r.get(key) is not None and r["iteration"] <= last}
-           for rows in load_seeds(run_dir)]
-  its = sorted(set.intersection(*(set(s) for s in seeds)))
-  return its, np.array([[s[i] for i in its] for s in seeds])
+  return seed_series([[r for r in rows if r["iteration"] <= last] for rows in load_seeds(run_dir)], key)
 
 
 def draw(runs, panels):
