@@ -3,6 +3,10 @@
 # Usage: bash bench/gpu_results.sh OUT_DIR train [train.py flags, e.g. --preset fast --gamma 0.99]
 #          -> OUT_DIR/run.tar, or one seedN.tar per seed of an --n-seeds run (each file < 16 MiB),
 #          and with --snapshot-interval the snapshots in snapshots1.tar, snapshots2.tar, ...
+#        bash bench/gpu_results.sh OUT_DIR resume ITERATIONS -> the run an earlier `train` left on
+#          this machine (/tmp/run; its checkpoint holds the replay buffer, too large to carry to
+#          another) continued to ITERATIONS or for 8.5 minutes, whichever comes first, back as
+#          `train` does, with only the snapshots not sent back before
 #        bash bench/gpu_results.sh OUT_DIR eval RUN_DIR [evaluate.py flags...] -> OUT_DIR/eval.tar.gz
 #        bash bench/gpu_results.sh OUT_DIR train-eval MINUTES [train.py flags] [-- evaluate.py flags]
 #          -> both of the above in one command: training stops by MINUTES (at most 6, so that the
@@ -11,8 +15,8 @@
 #          `fast` chunk's cold compile at ~4 minutes this leaves the training ~100 s (300
 #          iterations at 5.5, an H200): to train longer, run `train` and `eval` as two commands
 set -u
-out=${1:?usage: bench/gpu_results.sh OUT_DIR train|eval|train-eval ...}
-part=${2:?usage: bench/gpu_results.sh OUT_DIR train|eval|train-eval ...}
+out=${1:?usage: bench/gpu_results.sh OUT_DIR train|resume|eval|train-eval ...}
+part=${2:?usage: bench/gpu_results.sh OUT_DIR train|resume|eval|train-eval ...}
 shift 2
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
@@ -28,13 +32,21 @@ if [ "$part" = train-eval ]; then
   eval_flags=("$@")
   set -- "${train_flags[@]}"
 fi
-if [ "$part" = train ] || [ "$part" = train-eval ]; then
-  run=/tmp/run
-  rm -rf "$run"
+run=/tmp/run
+sent=/tmp/run.snapshots-sent  # the snapshot directories already packed, one per line
+if [ "$part" = train ] || [ "$part" = train-eval ] || [ "$part" = resume ]; then
   # --time-limit stops before a chunk that would end past the limit (8.5 minutes: the checkpoint
   # and the pictures finish inside the 9-minute goal)
-  timeout $(awk "BEGIN {print int($minutes * 60 + 70)}") python3 train.py --out-dir "$run" --quiet \
-    --time-limit "$minutes" "$@" 2> "$out/train_stderr.txt"
+  if [ "$part" = resume ]; then
+    iterations=${1:?resume needs ITERATIONS}; shift
+    [ -d "$run/checkpoint" ] || { echo "resume: no run in $run on this machine; run train first" >&2; exit 2; }
+    timeout $(awk "BEGIN {print int($minutes * 60 + 70)}") python3 train.py --resume "$run" --quiet \
+      --iterations "$iterations" --time-limit "$minutes" 2> "$out/train_stderr.txt"
+  else
+    rm -rf "$run" "$sent"
+    timeout $(awk "BEGIN {print int($minutes * 60 + 70)}") python3 train.py --out-dir "$run" --quiet \
+      --time-limit "$minutes" "$@" 2> "$out/train_stderr.txt"
+  fi
   echo "train.py exit $?" >> "$out/train_stderr.txt"
   if ls -d "$run"/seed* > /dev/null 2>&1; then
     for d in "$run"/seed*; do
@@ -46,16 +58,21 @@ if [ "$part" = train ] || [ "$part" = train-eval ]; then
   fi
   # --snapshot-interval's policies (a few MB each at 64 x 64 and more) in tars of at most 15 MiB,
   # since no file over 16 MiB comes back: snapshots1.tar, snapshots2.tar, ... (paths kept)
-  (cd "$run" && python3 - "$out" 2>> "$out/train_stderr.txt" <<'PY'
+  (cd "$run" && python3 - "$out" "$sent" 2>> "$out/train_stderr.txt" <<'PY'
 import glob, os, subprocess, sys
+sent = set(open(sys.argv[2]).read().split()) if os.path.exists(sys.argv[2]) else set()
 packs, size = [[]], 0
 for d in sorted(glob.glob("snapshots/*") + glob.glob("seed*/snapshots/*")):
+  if d in sent:
+    continue
   n = sum(os.path.getsize(os.path.join(d, f)) for f in os.listdir(d))
   if packs[-1] and size + n > 15 * 2**20:
     packs, size = packs + [[]], 0
   packs[-1].append(d); size += n
 for i, pack in enumerate(p for p in packs if p):
   subprocess.run(["tar", "-cf", os.path.join(sys.argv[1], f"snapshots{i + 1}.tar"), *pack], check=True)
+  with open(sys.argv[2], "a") as f:
+    f.write("".join(d + "\n" for d in pack))
 PY
   )
   cp "$run/metrics.jsonl" "$out/" 2>/dev/null
