@@ -1,0 +1,43 @@
+"""curves.png: the `fast` preset with 2 updates per iteration (this run, H200, 2026-12-21) against
+`fast` as it is, 4 updates (fast-24sub-h100, H100, 2026-12-15), over training seconds (the chunks'
+wall time, compilation left out); protocol.png: protocol completion (test step: plain SGD 3e-4)
+against iterations. Run in docs/runs: python fast-u2-h200/curves.py"""
+import json
+import os
+
+import matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+from mjxsort import compare, plots
+
+here = "fast-u2-h200"
+# the protocol evaluations of this section's policies (2,000 / 3,000: snapshots of the 4,900 run,
+# evaluated on the 2-core CPU; the others on the H200)
+protocol_u2 = {1500: f"{here}/it1500/eval-sgd3e-4", 2000: f"{here}/snapshot2000-eval-sgd3e-4-cpu",
+               3000: f"{here}/snapshot3000-eval-sgd3e-4-cpu", 4900: f"{here}/it4900/eval-sgd3e-4",
+               8000: f"{here}/it8000/eval-sgd3e-4"}
+
+
+def complete_pct(d):
+  with open(f"{d}/results.json") as f:
+    return json.load(f)["complete_pct"]
+
+
+if __name__ == "__main__":
+  x = compare.X_AXES["train_s"]
+  groups = {"fast, 2 updates per iteration (H200)": compare.load_seeds(f"{here}/it8000", "train_s"),
+            "fast, 4 updates per iteration (H100)": compare.load_seeds("fast-24sub-h100", "train_s")}
+  plots.save_run_comparison(f"{here}/curves.png", groups,
+                            keys=("objects_sorted", "completion_rate", "change_rate", "mean_q"), x=x)
+  its = [it for it, d in sorted(protocol_u2.items()) if os.path.exists(f"{d}/results.json")]
+  fig, ax = plt.subplots(figsize=(6, 4))
+  ax.plot(its, [complete_pct(protocol_u2[it]) for it in its], "-o", label="fast, 2 updates per iteration")
+  ax.axhline(95, color="gray", ls="--", lw=1, label="thesis (40,000 iterations)")
+  ax.set_xlabel("iteration (16 scenes, 2 updates of 32 each)")
+  ax.set_ylabel("protocol complete % (40 scenes, seed 0)")
+  ax.set_ylim(0, 100)
+  ax.legend(fontsize=8)
+  fig.tight_layout()
+  fig.savefig(f"{here}/protocol.png", dpi=100)
+  print(f"wrote {here}/curves.png, {here}/protocol.png")
