@@ -4,7 +4,7 @@
 #          -> OUT_DIR/run.tar, or one seedN.tar per seed of an --n-seeds run (each file < 16 MiB),
 #          and with --snapshot-interval the snapshots in snapshots1.tar, snapshots2.tar, ...
 #        bash bench/gpu_results.sh OUT_DIR resume ITERATIONS -> the run an earlier `train` left on
-#          this machine (/tmp/run; its checkpoint holds the replay buffer, too large to carry to
+#          this machine (/tmp/run; its checkpoint holds the replay buffer, too large to move to
 #          another) continued to ITERATIONS or for 8.5 minutes, whichever comes first, back as
 #          `train` does, with only the snapshots not sent back before
 #        bash bench/gpu_results.sh OUT_DIR eval RUN_DIR [evaluate.py flags...] -> OUT_DIR/eval.tar.gz

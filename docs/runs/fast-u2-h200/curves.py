@@ -3,7 +3,6 @@
 wall time, compilation left out); protocol.png: protocol completion (test step: plain SGD 3e-4)
 against iterations. Run in docs/runs: python fast-u2-h200/curves.py"""
 import json
-import os
 
 import matplotlib
 matplotlib.use("Agg")
@@ -12,11 +11,10 @@ import matplotlib.pyplot as plt
 from mjxsort import compare, plots
 
 here = "fast-u2-h200"
-# the protocol evaluations of this section's policies (2,000 / 3,000: snapshots of the 4,900 run,
+# the protocol evaluations of this section's policies (3,000: a snapshot of the 4,900 run,
 # evaluated on the 2-core CPU; the others on the H200)
-protocol_u2 = {1500: f"{here}/it1500/eval-sgd3e-4", 2000: f"{here}/snapshot2000-eval-sgd3e-4-cpu",
-               3000: f"{here}/snapshot3000-eval-sgd3e-4-cpu", 4900: f"{here}/it4900/eval-sgd3e-4",
-               8000: f"{here}/it8000/eval-sgd3e-4"}
+protocol_u2 = {1500: f"{here}/it1500/eval-sgd3e-4", 3000: f"{here}/snapshot3000-eval-sgd3e-4-cpu",
+               4900: f"{here}/it4900/eval-sgd3e-4", 8000: f"{here}/it8000/eval-sgd3e-4"}
 
 
 def complete_pct(d):
@@ -30,9 +28,11 @@ if __name__ == "__main__":
             "fast, 4 updates per iteration (H100)": compare.load_seeds("fast-24sub-h100", "train_s")}
   plots.save_run_comparison(f"{here}/curves.png", groups,
                             keys=("objects_sorted", "completion_rate", "change_rate", "mean_q"), x=x)
-  its = [it for it, d in sorted(protocol_u2.items()) if os.path.exists(f"{d}/results.json")]
+  its = sorted(protocol_u2)
   fig, ax = plt.subplots(figsize=(6, 4))
   ax.plot(its, [complete_pct(protocol_u2[it]) for it in its], "-o", label="fast, 2 updates per iteration")
+  ax.annotate("CPU", (3000, complete_pct(protocol_u2[3000])), textcoords="offset points", xytext=(4, 6),
+              fontsize=8)
   ax.axhline(95, color="gray", ls="--", lw=1, label="thesis (40,000 iterations)")
   ax.set_xlabel("iteration (16 scenes, 2 updates of 32 each)")
   ax.set_ylabel("protocol complete % (40 scenes, seed 0)")
