@@ -38,15 +38,15 @@ if [ "$part" = train ] || [ "$part" = train-eval ] || [ "$part" = resume ]; then
   # --time-limit stops before a chunk that would end past the limit (8.5 minutes: the checkpoint
   # and the pictures finish inside the 9-minute goal)
   if [ "$part" = resume ]; then
-    iterations=${1:?resume needs ITERATIONS}; shift
+    iterations=${1:?resume needs ITERATIONS}
     [ -d "$run/checkpoint" ] || { echo "resume: no run in $run on this machine; run train first" >&2; exit 2; }
-    timeout $(awk "BEGIN {print int($minutes * 60 + 70)}") python3 train.py --resume "$run" --quiet \
-      --iterations "$iterations" --time-limit "$minutes" 2> "$out/train_stderr.txt"
+    run_flags=(--resume "$run" --iterations "$iterations")
   else
     rm -rf "$run" "$sent"
-    timeout $(awk "BEGIN {print int($minutes * 60 + 70)}") python3 train.py --out-dir "$run" --quiet \
-      --time-limit "$minutes" "$@" 2> "$out/train_stderr.txt"
+    run_flags=(--out-dir "$run" "$@")
   fi
+  timeout $(awk "BEGIN {print int($minutes * 60 + 70)}") python3 train.py --quiet --time-limit "$minutes" \
+    "${run_flags[@]}" 2> "$out/train_stderr.txt"
   echo "train.py exit $?" >> "$out/train_stderr.txt"
   if ls -d "$run"/seed* > /dev/null 2>&1; then
     for d in "$run"/seed*; do
