@@ -40,8 +40,10 @@ class AgentConfig:
   huber_delta: float = 1.0
   """Huber loss threshold."""
   target_update_interval: int = 250
-  """Hard target-net update every this many iterations. The thesis does not state its period;
-  250 is ours (Stable Baselines3's DQN, which the thesis built on, defaults to 10,000 steps)."""
+  """Hard target-net update every this many iterations, i.e. every this many x
+  updates_per_iteration updates (the thesis: one update per iteration); the update count is what
+  the Q's stability follows. The thesis does not state its period; 250 is ours (Stable
+  Baselines3's DQN, which the thesis built on, defaults to 10,000 steps)."""
   learning_rate: float = 1e-3
   """Q-net SGD learning rate."""
   momentum: float = 0.9

@@ -19,21 +19,23 @@ def thesis() -> RunConfig:
 
 def fast() -> RunConfig:
   """Meant for one GPU in minutes: one seed per run (more seeds: one run each, or --n-seeds N
-  side by side), 16 scenes per iteration and 4 updates of batch 32 (the thesis: 1 scene, 1 update
+  side by side), 16 scenes per iteration and 2 updates of batch 32 (the thesis: 1 scene, 1 update
   of 15), on a 64 x 64 heightmap (6.25 mm pixels; the thesis: 224 x 224, 1.8 mm) with the
-  thesis-size nets in bf16. 1,500 iterations = 24,000 pushes and 5,800 updates. Schedules in
+  thesis-size nets in bf16. 3,000 iterations = 48,000 pushes and 5,900 updates. Schedules in
   iterations: epsilon decays over the first 600, learning starts after 800 pushes, a target update
-  every 240 updates, the gamma schedule over the first 300 iterations. Measured on an H100 with
-  the 24-step physics: 167 ms per iteration and 194 s of compilation; a 1,550-iteration run took
-  8.9 minutes from start to exit (docs/PERFORMANCE.md, ninth session)."""
+  every 120 iterations (240 updates; with 60, i.e. 120 updates, the predicted Q overestimated and
+  the same seed completed 10 % of the protocol after 4,900 iterations, against 60 % after 4,000),
+  the gamma schedule over the first 300 iterations. On an H200 an iteration takes ~95 ms and
+  compiling the chunk 194-287 s cold; after 6,600 iterations seed 0 completed 77.5 % of the
+  protocol (docs/RESULTS.md, "A seventh GPU run")."""
   return RunConfig(
       env=EnvConfig(heightmap_size=64),
       net=NetConfig(compute_dtype="bfloat16"),
-      agent=AgentConfig(target_update_interval=60, gamma_schedule_iterations=300),
+      agent=AgentConfig(target_update_interval=120, gamma_schedule_iterations=300),
       replay=ReplayConfig(capacity=10000, batch_size=32),
       explore=ExploreConfig(epsilon_decay_iterations=600, learning_starts=50),
-      train=TrainConfig(iterations=1500, n_envs=16, updates_per_iteration=4, chunk_iterations=100,
-                        checkpoint_interval=1500))
+      train=TrainConfig(iterations=3000, n_envs=16, updates_per_iteration=2, chunk_iterations=100,
+                        checkpoint_interval=1000))
 
 
 def tiny() -> RunConfig:

@@ -22,22 +22,29 @@ def complete_pct(d):
     return json.load(f)["complete_pct"]
 
 
-if __name__ == "__main__":
-  x = compare.X_AXES["train_s"]
-  groups = {"fast, 2 updates per iteration (H200)": compare.load_seeds(f"{here}/it8000", "train_s"),
-            "fast, 4 updates per iteration (H100)": compare.load_seeds("fast-24sub-h100", "train_s")}
-  plots.save_run_comparison(f"{here}/curves.png", groups,
-                            keys=("objects_sorted", "completion_rate", "change_rate", "mean_q"), x=x)
-  its = sorted(protocol_u2)
+def save_protocol_figure(path, series, cpu_iteration=3000):
+  """Protocol completion against iterations, one line per {label: {iteration: evaluation dir}};
+  the CPU-evaluated stage marked."""
   fig, ax = plt.subplots(figsize=(6, 4))
-  ax.plot(its, [complete_pct(protocol_u2[it]) for it in its], "-o", label="fast, 2 updates per iteration")
-  ax.annotate("CPU", (3000, complete_pct(protocol_u2[3000])), textcoords="offset points", xytext=(4, 6),
-              fontsize=8)
+  for label, evals in series.items():
+    its = sorted(evals)
+    ax.plot(its, [complete_pct(evals[it]) for it in its], "-o", label=label)
+    ax.annotate("CPU", (cpu_iteration, complete_pct(evals[cpu_iteration])), textcoords="offset points",
+                xytext=(4, 6), fontsize=8)
   ax.axhline(95, color="gray", ls="--", lw=1, label="thesis (40,000 iterations)")
   ax.set_xlabel("iteration (16 scenes, 2 updates of 32 each)")
   ax.set_ylabel("protocol complete % (40 scenes, seed 0)")
   ax.set_ylim(0, 100)
   ax.legend(fontsize=8)
   fig.tight_layout()
-  fig.savefig(f"{here}/protocol.png", dpi=100)
+  fig.savefig(path, dpi=100)
+
+
+if __name__ == "__main__":
+  x = compare.X_AXES["train_s"]
+  groups = {"fast, 2 updates per iteration (H200)": compare.load_seeds(f"{here}/it8000", "train_s"),
+            "fast, 4 updates per iteration (H100)": compare.load_seeds("fast-24sub-h100", "train_s")}
+  plots.save_run_comparison(f"{here}/curves.png", groups,
+                            keys=("objects_sorted", "completion_rate", "change_rate", "mean_q"), x=x)
+  save_protocol_figure(f"{here}/protocol.png", {"fast, 2 updates per iteration": protocol_u2})
   print(f"wrote {here}/curves.png, {here}/protocol.png")
