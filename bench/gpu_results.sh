@@ -14,13 +14,19 @@
 #          10-minute command); flags after "--" go to evaluate.py (e.g. the test step). With the
 #          `fast` chunk's cold compile at ~4 minutes this leaves the training ~100 s (300
 #          iterations at 5.5, an H200): to train longer, run `train` and `eval` as two commands
+#        Runs from any directory (train.py and evaluate.py from the repository root).
 set -u
 out=${1:?usage: bench/gpu_results.sh OUT_DIR train|resume|eval|train-eval ...}
 part=${2:?usage: bench/gpu_results.sh OUT_DIR train|resume|eval|train-eval ...}
 shift 2
 mkdir -p "$out"
+out=$(cd "$out" && pwd)
+# from anywhere: the script runs train.py / evaluate.py from the repository root (relative paths
+# in the flags passed on are taken from there; OUT_DIR and RUN_DIR from where it was called)
+if [ "$part" = eval ] && [ -d "${1:-}" ]; then policy_dir=$(cd "$1" && pwd); shift; set -- "$policy_dir" "$@"; fi
+cd "$(dirname "$0")/.." || exit 2
 export PYTHONUNBUFFERED=1
-source "$(dirname "$0")/machine_info.sh"
+source bench/machine_info.sh
 machine_info "$out/machine.txt"
 minutes=8.5
 eval_flags=()

@@ -8,9 +8,10 @@ do not).
       (H100 SXM: dense bf16 989 TFLOP/s, HBM3 3.35 TB/s)
   --act SCENES: the acting program instead (Q + mask forward on every rotation, UCB, argmax), as
   bench/learner_speed.py times it.
-  python bench/learner_cost.py --chunk PRESET [--pad-acting]: the distinct convolutions of that
-  preset's whole training chunk (train.py's program; lowered only, no costs: it holds loops);
-  --pad-acting with TrainConfig.pad_acting_to_batch.
+  python bench/learner_cost.py --chunk PRESET [--pad-acting] [--joint-next-forward]: the distinct
+  convolutions of that preset's whole training chunk (train.py's program; lowered only, no costs:
+  it holds loops); --pad-acting with TrainConfig.pad_acting_to_batch, --joint-next-forward with
+  AgentConfig.joint_next_forward.
 The networks are built with XLA's own gradient convolutions, as on a GPU (not mjxsort.cpu_conv's).
 """
 
@@ -73,9 +74,10 @@ def main():
   p.add_argument("--peak-tbps", type=float, default=3.35)
   p.add_argument("--chunk", default="", metavar="PRESET", help="count the training chunk's convolutions")
   p.add_argument("--pad-acting", action="store_true", help="--chunk with pad_acting_to_batch")
+  p.add_argument("--joint-next-forward", action="store_true", help="--chunk with joint_next_forward")
   args = p.parse_args()
   if args.chunk:
-    return chunk_convolutions(args.chunk, args.pad_acting)
+    return chunk_convolutions(args.chunk, args.pad_acting, args.joint_next_forward)
   if args.act and args.seeds > 1:
     p.error("--act measures one learner's acting program; leave --seeds at 1")
   b, n = args.batch, args.size
@@ -114,16 +116,18 @@ def main():
        peaks=f"{args.peak_tflops} TFLOP/s, {args.peak_tbps} TB/s")
 
 
-def chunk_convolutions(preset: str, pad_acting: bool):
+def chunk_convolutions(preset: str, pad_acting: bool, joint_next_forward: bool = False):
   from mjxsort import presets, replay as rp
   from mjxsort.training import make_train
-  config = presets.with_overrides(presets.get(preset), dict(train=dict(pad_acting_to_batch=pad_acting)))
+  config = presets.with_overrides(presets.get(preset), dict(train=dict(pad_acting_to_batch=pad_acting),
+                                                           agent=dict(joint_next_forward=joint_next_forward)))
   _, agent, init, run_chunk = make_train(config)
   state = jax.eval_shape(init, jax.random.PRNGKey(0))
   text = jax.jit(run_chunk).lower(state, 2).as_text()
   update = jax.jit(agent.update).lower(state.learner, jax.eval_shape(
       lambda r: rp.sample(config.replay, r, jax.random.PRNGKey(0)), state.replay)).as_text()
-  emit(bench="chunk_convolutions", preset=preset, pad_acting_to_batch=pad_acting, backend=jax.default_backend(),
+  emit(bench="chunk_convolutions", preset=preset, pad_acting_to_batch=pad_acting,
+       joint_next_forward=joint_next_forward, backend=jax.default_backend(),
        n_envs=config.train.n_envs, batch=config.replay.batch_size, size=config.env.heightmap_size,
        distinct_convolutions=distinct_convolutions(text), update_distinct_convolutions=distinct_convolutions(update))
 

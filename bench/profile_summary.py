@@ -8,7 +8,8 @@ threads are summed instead).
   jax.named_scope)
 
 Prints one JSON line per kernel name (total and per-step ms, share of the busy time), then one
-line with the totals.
+line with the totals. `compile_summary` reads a trace of a compilation instead: the compiler's
+own host events (its passes, autotuning, code generation) per name.
 """
 
 import argparse
@@ -113,6 +114,39 @@ def emit_summary(trace_dir: str, steps: int, top: int = 25, hlo_text: str = "", 
   # short kernels shows it as a span well above its busy time
   emit(bench="profile_total", **fields, tracks=where, busy_ms_per_step=busy / 1e3 / steps,
        span_ms_per_step=span / 1e3 / steps, launches_per_step=sum(counts.values()) / steps, kernels=len(totals))
+
+
+def compile_summary(trace_dir: str, wall_s: float, top: int = 40, **fields) -> None:
+  """Where a traced compilation's host time goes: one JSON line per event name of XLA's own
+  (TraceMe) events, the `top` largest by inclusive seconds summed over threads, with their count
+  and how many threads ran them; then one line with the busy seconds per thread. Python frames
+  (names starting with "$") are left out. Nested events each count their whole duration, so the
+  names' seconds overlap and do not add up; `threads` > 1 means the compiler ran it in parallel."""
+  events = load_events(trace_dir)
+  totals, counts, threads = collections.Counter(), collections.Counter(), collections.defaultdict(set)
+  thread_busy = collections.Counter()
+  spans = collections.defaultdict(list)
+  for e in events:
+    if e.get("ph") != "X" or str(e.get("name", "")).startswith("$"):
+      continue
+    key = (e["pid"], e.get("tid"))
+    name = re.sub(r"\s+", " ", str(e["name"]))[:160]
+    totals[name] += float(e.get("dur", 0.0))
+    counts[name] += 1
+    threads[name].add(key)
+    spans[key].append((float(e["ts"]), float(e["ts"]) + float(e.get("dur", 0.0))))
+  for key, intervals in spans.items():  # the union of each thread's events: its busy time
+    end = -float("inf")
+    for a, b in sorted(intervals):
+      if b > end:
+        thread_busy[key] += b - max(a, end)
+        end = b
+  for name, us in totals.most_common(top):
+    emit(bench="compile_event", **fields, name=name, seconds=us / 1e6, count=counts[name],
+         threads=len(threads[name]), share_of_wall=us / 1e6 / wall_s if wall_s else 0.0)
+  busy = sorted((us / 1e6 for us in thread_busy.values()), reverse=True)
+  emit(bench="compile_threads", **fields, wall_s=wall_s, threads=len(busy),
+       busy_s_per_thread=[round(b, 1) for b in busy[:24]], busy_s_total=sum(busy))
 
 
 def main():

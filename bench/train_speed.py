@@ -3,12 +3,19 @@ and with --breakdown the time of each part of an iteration measured on its own.
 
   python bench/train_speed.py [--n-envs 1,16,64] [--updates 1] [--chunk 50] [--dtype float32] [--breakdown]
                               [--preset thesis|fast|tiny] [--profile DIR] [--pad-acting]
-  (--pad-acting: TrainConfig.pad_acting_to_batch; compare compile_s in separate processes, since
-  XLA keeps the autotuning results of one compilation for the next in the same process)
+                              [--joint-next-forward] [--profile-compile DIR] [--barrier DIR:N]
+  (--pad-acting: TrainConfig.pad_acting_to_batch; --joint-next-forward: AgentConfig's; compare
+  compile_s in separate processes, since XLA keeps the autotuning results of one compilation for
+  the next in the same process. --profile-compile traces the compilation and prints where the
+  compiler's host time goes. --barrier DIR:N, for N such processes started side by side: each
+  compiles, then waits until all N have compiled and times its chunks alone, one process at a
+  time, so that no timing runs beside another's compilation or timing)
 """
 
 import argparse
 import dataclasses
+import fcntl
+import glob
 import os
 import sys
 import time
@@ -41,35 +48,60 @@ def main():
                  help="also trace one chunk per configuration into DIR/envsN and print the device time "
                       "per named scope of the training step (act, env_step/physics, update, ...) and per kernel")
   p.add_argument("--profile-iterations", type=int, default=2, help="iterations traced by --profile")
+  p.add_argument("--joint-next-forward", action="store_true", help="AgentConfig.joint_next_forward")
+  p.add_argument("--profile-compile", default="", metavar="DIR",
+                 help="trace each compilation into DIR/envsN and print the compiler's host time per event")
+  p.add_argument("--barrier", default="", metavar="DIR:N",
+                 help="time only after N processes given the same DIR have compiled, one at a time")
+  p.add_argument("--timed-chunks", type=int, default=1, help="chunks timed after the first (the best is reported)")
   args = p.parse_args()
+  barrier_dir, _, barrier_n = args.barrier.partition(":")
+  if args.barrier and not barrier_n.isdigit():
+    p.error(f"--barrier must be DIR:N, got {args.barrier!r}")
   for n_envs in (int(x) for x in args.n_envs.split(",")):
     base = presets.get(args.preset)
     rows = base.env.ray_rows_per_chunk if n_envs <= 256 else 8
     config = presets.with_overrides(base, dict(
         env=dict(ray_rows_per_chunk=rows), net=dict(compute_dtype=args.dtype),
-        explore=dict(learning_starts=0),
+        explore=dict(learning_starts=0), agent=dict(joint_next_forward=args.joint_next_forward),
         train=dict(n_envs=n_envs, updates_per_iteration=args.updates, chunk_iterations=args.chunk,
                    reset_pool_size=max(64, n_envs), pad_acting_to_batch=args.pad_acting)))
     env, agent, init, run_chunk = make_train(config)
     state = jax.jit(init)(jax.random.PRNGKey(0))
-    t0 = time.perf_counter()
     # train.py's program: the chunk length is an argument
     length = np.int32(args.chunk)
-    chunk = jax.jit(run_chunk, donate_argnums=0).lower(state, length).compile()
+    lowered = jax.jit(run_chunk, donate_argnums=0).lower(state, length)
+    compile_dir = os.path.join(args.profile_compile, f"envs{n_envs}") if args.profile_compile else ""
+    t0 = time.perf_counter()
+    if compile_dir:
+      with jax.profiler.trace(compile_dir, create_perfetto_trace=True):
+        chunk = lowered.compile()
+    else:
+      chunk = lowered.compile()
     compile_s = time.perf_counter() - t0
+    if compile_dir:
+      profile_summary.compile_summary(compile_dir, compile_s, n_envs=n_envs, pad_acting_to_batch=args.pad_acting,
+                                      joint_next_forward=args.joint_next_forward)
+    lock = wait_for_others(barrier_dir, int(barrier_n)) if args.barrier else None
     # the first chunk fills the replay past one batch where n_envs x chunk >= the batch size, so that
     # every timed iteration updates (updates_in_chunk in the output says whether it did)
     state, m = chunk(state, length)
     jax.block_until_ready(m)
-    t0 = time.perf_counter()
-    state, m = chunk(state, length)
-    jax.block_until_ready(m)
-    per_chunk = time.perf_counter() - t0
-    per_it = per_chunk / args.chunk
+    chunk_s = []
+    for _ in range(args.timed_chunks):
+      t0 = time.perf_counter()
+      state, m = chunk(state, length)
+      jax.block_until_ready(m)
+      chunk_s.append(time.perf_counter() - t0)
+    if lock is not None:
+      lock.close()  # releases the flock: the next process times
+    per_it = min(chunk_s) / args.chunk
     emit(bench="train_speed", n_envs=n_envs, updates_per_iteration=args.updates, dtype=args.dtype,
-         preset=args.preset, pad_acting_to_batch=args.pad_acting,
+         preset=args.preset, pad_acting_to_batch=args.pad_acting, joint_next_forward=args.joint_next_forward,
          iteration_ms=per_it * 1e3, pushes_per_s=n_envs / per_it, updates_per_s=args.updates / per_it,
-         compile_s=compile_s, updates_in_chunk=float(m["updates"]))
+         compile_s=compile_s, compile_traced=bool(compile_dir), side_by_side=int(barrier_n or 1),
+         chunk_ms_per_iteration=[round(c / args.chunk * 1e3, 2) for c in chunk_s],
+         updates_in_chunk=float(m["updates"]))
     if args.profile:
       # a few iterations only (the program takes any chunk length): a trace of a whole chunk holds
       # thousands of device operations per update, too many to write and read back in minutes
@@ -83,6 +115,20 @@ def main():
     if args.breakdown:
       emit(bench="train_breakdown", n_envs=n_envs, dtype=args.dtype, iteration_ms=per_it * 1e3,
            **breakdown(config, env, agent, state))
+
+
+def wait_for_others(directory, n, patience_s=300.0):
+  """Marks this process compiled in `directory`, waits until n have (at most patience_s: a process
+  that failed does not hold the others), then takes the directory's lock (returned open; closing
+  it lets the next process time). One --n-envs per process."""
+  os.makedirs(directory, exist_ok=True)
+  open(os.path.join(directory, f"compiled.{os.getpid()}"), "w").close()
+  deadline = time.monotonic() + patience_s
+  while len(glob.glob(os.path.join(directory, "compiled.*"))) < n and time.monotonic() < deadline:
+    time.sleep(1.0)
+  lock = open(os.path.join(directory, "timing.lock"), "w")
+  fcntl.flock(lock, fcntl.LOCK_EX)
+  return lock
 
 
 def breakdown(config, env, agent, state):
