@@ -22,15 +22,16 @@ def complete_pct(d):
     return json.load(f)["complete_pct"]
 
 
-def save_protocol_figure(path, series, cpu_iteration=3000):
+def save_protocol_figure(path, series):
   """Protocol completion against iterations, one line per {label: {iteration: evaluation dir}};
-  the CPU-evaluated stage marked."""
+  the stages evaluated on the CPU (directories ending in -cpu) marked."""
   fig, ax = plt.subplots(figsize=(6, 4))
   for label, evals in series.items():
     its = sorted(evals)
     ax.plot(its, [complete_pct(evals[it]) for it in its], "-o", label=label)
-    ax.annotate("CPU", (cpu_iteration, complete_pct(evals[cpu_iteration])), textcoords="offset points",
-                xytext=(4, 6), fontsize=8)
+    for it in its:
+      if evals[it].endswith("-cpu"):
+        ax.annotate("CPU", (it, complete_pct(evals[it])), textcoords="offset points", xytext=(4, 6), fontsize=8)
   ax.axhline(95, color="gray", ls="--", lw=1, label="thesis (40,000 iterations)")
   ax.set_xlabel("iteration (16 scenes, 2 updates of 32 each)")
   ax.set_ylabel("protocol complete % (40 scenes, seed 0)")
