@@ -13,12 +13,12 @@ sixth_script = runpy.run_path("fast-u2-h200/curves.py")
 
 here = "fast-u2-t120-h200"
 sixth = "fast-u2-h200"
-# the protocol evaluations (3,000 and 5,000: snapshots evaluated on the 2-core CPU; the others on the H200)
+# the protocol evaluations (3,000, 5,000 and 6,000: snapshots evaluated on the 2-core CPU; the others on the H200)
 protocol = {
     "target every 120 iterations = 240 updates (this run)": {
         2000: f"{here}/it2000/eval-sgd3e-4", 3000: f"{here}/snapshot3000-eval-sgd3e-4-cpu",
         4000: f"{here}/snapshot4000-eval-sgd3e-4", 5000: f"{here}/snapshot5000-eval-sgd3e-4-cpu",
-        6600: f"{here}/it6600/eval-sgd3e-4"},
+        6000: f"{here}/snapshot6000-eval-sgd3e-4-cpu", 6600: f"{here}/it6600/eval-sgd3e-4"},
     "target every 60 iterations = 120 updates (sixth run)": sixth_script["protocol_u2"],
 }
 
