@@ -14,8 +14,11 @@
 #      reductions per activation instead of four; reverted for now: a `git archive` of that commit),
 #      each in its own process; then batch 128 (what a larger batch costs against more updates);
 #      NORM_TWO_TREE=DIR takes 9dab110's tree from DIR instead of `git archive`
-#   k: the `fast` chunk's cold compile time as it is and with --pad-acting (acting with the update's
-#      convolution shapes), each in its own process with no compilation cache
+#   k: the `fast` chunk's cold compile, traced (where the compiler's host time goes), as it is, with
+#      --pad-acting (acting with the update's convolution shapes), with that and
+#      --joint-next-forward, and with both under XLA's autotuning level 2 (timing on initialised
+#      data without level 4's correctness checks): four processes with no compilation cache
+#      compiling side by side, then each timed alone (bench/train_speed.py --barrier)
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
 #      solver's loops masked, no control flow: EnvConfig.solver_without_control_flow), then batch 1
 #      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
@@ -39,10 +42,19 @@ heuristic() {
   cp /tmp/heuristic-eval/results.md "$out/heuristic_results.md" 2>/dev/null
 }
 if [ "$part" = k ]; then
-  for pad in "" --pad-acting; do
-    run 290 "train_fast_compile${pad}" env -u JAX_COMPILATION_CACHE_DIR python3 bench/train_speed.py \
-      --preset fast --n-envs 16 --updates 4 --dtype bfloat16 --chunk 20 $pad
+  rm -rf /tmp/compile-barrier; mkdir -p /tmp/compile-barrier
+  common=(--preset fast --n-envs 16 --updates 2 --dtype bfloat16 --chunk 20 --timed-chunks 3
+          --barrier /tmp/compile-barrier:4)
+  for v in as_is pad pad_joint pad_joint_autotune2; do
+    flags=(); xla=""
+    case $v in pad) flags=(--pad-acting) ;; pad_joint) flags=(--pad-acting --joint-next-forward) ;;
+      pad_joint_autotune2) flags=(--pad-acting --joint-next-forward); xla=--xla_gpu_autotune_level=2 ;; esac
+    # a process that fails counts as compiled, so that the others do not wait for it
+    (set -o pipefail; run 480 "train_fast_compile_$v" env -u JAX_COMPILATION_CACHE_DIR XLA_FLAGS="$xla" python3 bench/train_speed.py \
+       "${common[@]}" "${flags[@]}" --profile-compile "/tmp/compile-profile-$v" \
+       || touch "/tmp/compile-barrier/compiled.failed-$v") &
   done
+  wait
   exit 0
 fi
 if [ "$part" = l ]; then

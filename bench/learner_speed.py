@@ -3,6 +3,7 @@ mask fwd on s', mask fwd+bwd on s) per batch size and dtype, and greedy acting f
 
   python bench/learner_speed.py [--batches 15,64,256] [--dtypes float32,bfloat16] [--act 1024]
       [--norm fused,flax] [--size 224] [--seeds 1,3] [--next-forward separate,joint] [--profile DIR]
+      [--profile-compile DIR]
 
 --seeds S vmaps the update over S independent learners (as `train.py --n-seeds S` does), each with
 its own batch: the figure is the time of all S updates together.
@@ -12,6 +13,9 @@ activations, autodiff backward), the implementation the hand-written norm replac
 
 --next-forward joint times the update with AgentConfig.joint_next_forward (each net run once on
 concat(s, s') instead of once on each).
+
+--profile-compile DIR traces the first configuration's compilation and prints where the compiler's
+host time goes (its passes, autotuning, code generation; bench/profile_summary.py).
 """
 
 import argparse
@@ -57,8 +61,10 @@ def main():
   p.add_argument("--profile", default="", metavar="DIR",
                  help="also trace 5 updates of the first configuration into DIR (jax.profiler, Perfetto "
                       "trace) and print where their device time goes (bench/profile_summary.py)")
+  p.add_argument("--profile-compile", default="", metavar="DIR",
+                 help="trace the first configuration's compilation into DIR and print the compiler's host time per event")
   args = p.parse_args()
-  profiled = False
+  profiled = compile_profiled = False
   n = args.size
   forwards = args.next_forward.split(",")
   for dtype, norm, forward in ((d, m, f) for m in args.norm.split(",") for d in args.dtypes.split(",")
@@ -75,10 +81,19 @@ def main():
       batch = stack(Batch(index=jnp.arange(b), obs=obs, next_obs=obs[::-1],
                           action=jnp.tile(jnp.array([[1, row, col]]), (b, 1)), reward=jnp.zeros(b),
                           terminal=jnp.zeros(b, bool), changed=jnp.ones(b, bool), label=jnp.zeros(b)))
+      traced = bool(args.profile_compile) and not compile_profiled
       t0 = time.perf_counter()
+      if traced:  # lowered outside the trace, which then holds the compiler's work only
+        compile_profiled = True
+        lowered = update.lower(learner, batch)
+        with profile_summary.compile_trace(args.profile_compile):
+          update = lowered.compile()
       learner, info = update(learner, batch)
       jax.block_until_ready(info)
       compile_s = time.perf_counter() - t0
+      if traced:
+        profile_summary.compile_summary(args.profile_compile, compile_s, dtype=dtype, batch=b, size=n,
+                                        next_forward=forward)
       reps = 20
       t0 = time.perf_counter()
       for _ in range(reps):
@@ -87,7 +102,7 @@ def main():
       per = (time.perf_counter() - t0) / reps
       emit(bench="learner_update", dtype=dtype, norm=norm, next_forward=forward, seeds=seeds, batch=b, size=n,
            update_ms=per * 1e3, updates_per_s=seeds / per, samples_per_s=seeds * b / per,
-           compile_s=compile_s)
+           compile_s=compile_s, compile_traced=traced)
       if args.profile and not profiled:
         profiled = True
         with jax.profiler.trace(args.profile, create_perfetto_trace=True):

@@ -116,6 +116,15 @@ def emit_summary(trace_dir: str, steps: int, top: int = 25, hlo_text: str = "", 
        span_ms_per_step=span / 1e3 / steps, launches_per_step=sum(counts.values()) / steps, kernels=len(totals))
 
 
+def compile_trace(trace_dir: str):
+  """A jax.profiler.trace for a compilation: without Python's frames, which would fill the
+  tracer's event buffer (1,000,000 events) before the compiler's own events."""
+  import jax
+  options = jax.profiler.ProfileOptions()
+  options.python_tracer_level = 0
+  return jax.profiler.trace(trace_dir, create_perfetto_trace=True, profiler_options=options)
+
+
 def compile_summary(trace_dir: str, wall_s: float, top: int = 40, **fields) -> None:
   """Where a traced compilation's host time goes: one JSON line per event name of XLA's own
   (TraceMe) events, the `top` largest by inclusive seconds summed over threads, with their count

@@ -74,7 +74,7 @@ def main():
     compile_dir = os.path.join(args.profile_compile, f"envs{n_envs}") if args.profile_compile else ""
     t0 = time.perf_counter()
     if compile_dir:
-      with jax.profiler.trace(compile_dir, create_perfetto_trace=True):
+      with profile_summary.compile_trace(compile_dir):
         chunk = lowered.compile()
     else:
       chunk = lowered.compile()
