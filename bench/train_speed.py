@@ -58,6 +58,8 @@ def main():
   barrier_dir, _, barrier_n = args.barrier.partition(":")
   if args.barrier and not barrier_n.isdigit():
     p.error(f"--barrier must be DIR:N, got {args.barrier!r}")
+  if args.timed_chunks < 1:
+    p.error(f"--timed-chunks must be at least 1, got {args.timed_chunks}")
   for n_envs in (int(x) for x in args.n_envs.split(",")):
     base = presets.get(args.preset)
     rows = base.env.ray_rows_per_chunk if n_envs <= 256 else 8
