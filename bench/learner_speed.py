@@ -86,13 +86,15 @@ def main():
       if traced:  # lowered outside the trace, which then holds the compiler's work only
         compile_profiled = True
         lowered = update.lower(learner, batch)
+        t1 = time.perf_counter()
         with profile_summary.compile_trace(args.profile_compile):
           update = lowered.compile()
+        backend_s = time.perf_counter() - t1
       learner, info = update(learner, batch)
       jax.block_until_ready(info)
       compile_s = time.perf_counter() - t0
       if traced:
-        profile_summary.compile_summary(args.profile_compile, compile_s, dtype=dtype, batch=b, size=n,
+        profile_summary.compile_summary(args.profile_compile, backend_s, dtype=dtype, batch=b, size=n,
                                         next_forward=forward)
       reps = 20
       t0 = time.perf_counter()

@@ -72,17 +72,18 @@ def main():
     state = jax.jit(init)(jax.random.PRNGKey(0))
     # train.py's program: the chunk length is an argument
     length = np.int32(args.chunk)
-    lowered = jax.jit(run_chunk, donate_argnums=0).lower(state, length)
     compile_dir = os.path.join(args.profile_compile, f"envs{n_envs}") if args.profile_compile else ""
-    t0 = time.perf_counter()
-    if compile_dir:
+    t0 = time.perf_counter()  # compile_s: tracing and lowering included, as in the figures before
+    lowered = jax.jit(run_chunk, donate_argnums=0).lower(state, length)
+    lower_s = time.perf_counter() - t0
+    if compile_dir:  # the trace holds the compiler's work only (see profile_summary.compile_trace)
       with profile_summary.compile_trace(compile_dir):
         chunk = lowered.compile()
     else:
       chunk = lowered.compile()
     compile_s = time.perf_counter() - t0
     if compile_dir:
-      profile_summary.compile_summary(compile_dir, compile_s, n_envs=n_envs, pad_acting_to_batch=args.pad_acting,
+      profile_summary.compile_summary(compile_dir, compile_s - lower_s, n_envs=n_envs, pad_acting_to_batch=args.pad_acting,
                                       joint_next_forward=args.joint_next_forward)
     lock = wait_for_others(barrier_dir, int(barrier_n)) if args.barrier else None
     # the first chunk fills the replay past one batch where n_envs x chunk >= the batch size, so that
@@ -101,7 +102,7 @@ def main():
     emit(bench="train_speed", n_envs=n_envs, updates_per_iteration=args.updates, dtype=args.dtype,
          preset=args.preset, pad_acting_to_batch=args.pad_acting, joint_next_forward=args.joint_next_forward,
          iteration_ms=per_it * 1e3, pushes_per_s=n_envs / per_it, updates_per_s=args.updates / per_it,
-         compile_s=compile_s, compile_traced=bool(compile_dir), side_by_side=int(barrier_n or 1),
+         compile_s=compile_s, lower_s=lower_s, compile_traced=bool(compile_dir), side_by_side=int(barrier_n or 1),
          chunk_ms_per_iteration=[round(c / args.chunk * 1e3, 2) for c in chunk_s],
          updates_in_chunk=float(m["updates"]))
     if args.profile:
