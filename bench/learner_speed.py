@@ -85,17 +85,11 @@ def main():
       t0 = time.perf_counter()
       if traced:  # lowered outside the trace, which then holds the compiler's work only
         compile_profiled = True
-        lowered = update.lower(learner, batch)
-        t1 = time.perf_counter()
-        with profile_summary.compile_trace(args.profile_compile):
-          update = lowered.compile()
-        backend_s = time.perf_counter() - t1
+        update, _ = profile_summary.traced_compile(update.lower(learner, batch), args.profile_compile,
+                                                   dtype=dtype, batch=b, size=n, next_forward=forward)
       learner, info = update(learner, batch)
       jax.block_until_ready(info)
       compile_s = time.perf_counter() - t0
-      if traced:
-        profile_summary.compile_summary(args.profile_compile, backend_s, dtype=dtype, batch=b, size=n,
-                                        next_forward=forward)
       reps = 20
       t0 = time.perf_counter()
       for _ in range(reps):

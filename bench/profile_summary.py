@@ -125,6 +125,18 @@ def compile_trace(trace_dir: str):
   return jax.profiler.trace(trace_dir, create_perfetto_trace=True, profiler_options=options)
 
 
+def traced_compile(lowered, trace_dir: str, **fields):
+  """Compiles a lowered program under `compile_trace` and prints `compile_summary` of it (the
+  fields label the lines); returns the executable and the seconds the compilation took."""
+  import time
+  t0 = time.perf_counter()
+  with compile_trace(trace_dir):
+    compiled = lowered.compile()
+  seconds = time.perf_counter() - t0
+  compile_summary(trace_dir, seconds, **fields)
+  return compiled, seconds
+
+
 def compile_summary(trace_dir: str, wall_s: float, top: int = 40, **fields) -> None:
   """Where a traced compilation's host time goes: one JSON line per event name of XLA's own
   (TraceMe) events, the `top` largest by inclusive seconds summed over threads, with their count

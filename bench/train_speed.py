@@ -77,14 +77,11 @@ def main():
     lowered = jax.jit(run_chunk, donate_argnums=0).lower(state, length)
     lower_s = time.perf_counter() - t0
     if compile_dir:  # the trace holds the compiler's work only (see profile_summary.compile_trace)
-      with profile_summary.compile_trace(compile_dir):
-        chunk = lowered.compile()
+      chunk, _ = profile_summary.traced_compile(lowered, compile_dir, n_envs=n_envs, pad_acting_to_batch=args.pad_acting,
+                                                joint_next_forward=args.joint_next_forward)
     else:
       chunk = lowered.compile()
     compile_s = time.perf_counter() - t0
-    if compile_dir:
-      profile_summary.compile_summary(compile_dir, compile_s - lower_s, n_envs=n_envs, pad_acting_to_batch=args.pad_acting,
-                                      joint_next_forward=args.joint_next_forward)
     lock = wait_for_others(barrier_dir, int(barrier_n)) if args.barrier else None
     # the first chunk fills the replay past one batch where n_envs x chunk >= the batch size, so that
     # every timed iteration updates (updates_in_chunk in the output says whether it did)
