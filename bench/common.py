@@ -7,7 +7,10 @@ import time
 
 import jax
 
+from mjxsort import cli
 from mjxsort.machine import device_name
+
+cli.set_gpu_autotune_level()  # the CLIs' XLA setting (before JAX starts its backend); rows say so
 
 
 def git_commit() -> str:

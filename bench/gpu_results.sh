@@ -15,6 +15,7 @@
 #          `fast` chunk's cold compile at ~4 minutes this leaves the training ~100 s (300
 #          iterations at 5.5, an H200): to train longer, run `train` and `eval` as two commands
 #        Runs from any directory (train.py and evaluate.py from the repository root).
+#        PACK_AUTOTUNE=1 adds OUT_DIR/autotune.tar.gz after train/resume (bench/xla_autotune_pack.py).
 set -u
 out=${1:?usage: bench/gpu_results.sh OUT_DIR train|resume|eval|train-eval ...}
 part=${2:?usage: bench/gpu_results.sh OUT_DIR train|resume|eval|train-eval ...}
@@ -82,6 +83,12 @@ for i, pack in enumerate(p for p in packs if p):
 PY
   )
   cp "$run/metrics.jsonl" "$out/" 2>/dev/null
+  # PACK_AUTOTUNE=1: XLA's autotuning results of this machine's compiles, to ship with the
+  # package (mjxsort/data/xla_autotune/); off by default, the results come back as at most 8 files
+  if [ "${PACK_AUTOTUNE:-0}" = 1 ]; then
+    rm -f "$out/autotune.tar.gz"
+    python3 bench/xla_autotune_pack.py pack "$out/autotune.tar.gz" >> "$out/train_stderr.txt" 2>&1
+  fi
   for f in "$run"/metrics.jsonl "$run"/seed*/metrics.jsonl; do [ -f "$f" ] && echo "$f: $(tail -1 "$f")"; done
 fi
 if [ "$part" = eval ] || [ "$part" = train-eval ]; then

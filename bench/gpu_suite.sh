@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|l -> one JSONL file per bench (+ the heuristic's results)
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|m|l|x -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
 #   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
 #   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step
@@ -17,17 +17,35 @@
 #   k: the `fast` chunk's cold compile, traced (where the compiler's host time goes), as it is, with
 #      --pad-acting (acting with the update's convolution shapes), with that and
 #      --joint-next-forward, and with both under XLA's autotuning level 2 (timing on initialised
-#      data without level 4's correctness checks): four processes with no compilation cache
-#      compiling side by side, then each timed alone (bench/train_speed.py --barrier)
+#      data without level 4's correctness checks), and as it is with XLA's command buffers (CUDA
+#      graphs) extended to while loops and conditionals (the chunk is loops within a loop, whose
+#      bodies XLA otherwise launches kernel by kernel): five processes with no compilation cache
+#      compiling side by side, each with a fifth of the card's memory, then each timed alone
+#      (bench/train_speed.py --barrier)
+#   m: the `fast` chunk's cold compile and iteration under XLA's autotuning levels 0, 1 and 2 (0:
+#      no timing of candidates, XLA's heuristic choices; 1: timing on uninitialised buffers), and
+#      level 2 without XLA's fusion autotuner (generic fusions keep the cost model's choice; the
+#      ~9,000 candidate kernels XLA compiled at level 4 were presumably those), four processes side
+#      by side as in k
+#   x: what XLA's autotuning results kept on disk give a compile (what results shipped in
+#      mjxsort/data/xla_autotune give a fresh machine): the `fast` chunk compiled cold into an
+#      empty compilation cache, whose autotune folder fills, then in a second process with the
+#      compiled executables dropped and the autotuning results kept, then a third with XLA's
+#      kernel cache of the first kept too (JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=all, which also
+#      compiles LLVM modules in parallel: all three compile that way); packs the results as
+#      OUT_DIR/autotune.tar.gz and reports the kernel cache's size (bench/xla_autotune_pack.py)
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
 #      solver's loops masked, no control flow: EnvConfig.solver_without_control_flow), then batch 1
 #      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
 #      conditionals, and with one solver iteration (a diagnostic of where a launch-bound push
 #      spends its time, not a default)
+# Every bench runs under XLA's autotuning level 2, as train.py and evaluate.py do
+# (mjxsort.cli.set_gpu_autotune_level; MJXSORT_GPU_AUTOTUNE_LEVEL=4 for XLA's own), but part k's
+# variants, which name their level.
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|l}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|l}
-case "$part" in a|b|c|p|q|t|n|k|l) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|k|l)" >&2; exit 2 ;; esac
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|m|l|x}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|m|l|x}
+case "$part" in a|b|c|p|q|t|n|k|m|l|x) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|k|m|l|x)" >&2; exit 2 ;; esac
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -43,18 +61,54 @@ heuristic() {
 }
 if [ "$part" = k ]; then
   rm -rf /tmp/compile-barrier; mkdir -p /tmp/compile-barrier
+  variants=(as_is pad pad_joint pad_joint_autotune2 as_is_graph_loops)
   common=(--preset fast --n-envs 16 --updates 2 --dtype bfloat16 --chunk 20 --timed-chunks 3
-          --barrier /tmp/compile-barrier:4)
-  for v in as_is pad pad_joint pad_joint_autotune2; do
-    flags=(); xla=""
+          --barrier "/tmp/compile-barrier:${#variants[@]}")
+  # JAX takes 75 % of the card per process by default: side by side, each gets its share
+  export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / ${#variants[@]}, 3))")
+  for v in "${variants[@]}"; do
+    # XLA's own autotuning level (4) but where the variant says 2 (the CLIs' default since the forty-seventh session)
+    flags=(); xla=--xla_gpu_autotune_level=4
     case $v in pad) flags=(--pad-acting) ;; pad_joint) flags=(--pad-acting --joint-next-forward) ;;
-      pad_joint_autotune2) flags=(--pad-acting --joint-next-forward); xla=--xla_gpu_autotune_level=2 ;; esac
+      pad_joint_autotune2) flags=(--pad-acting --joint-next-forward); xla=--xla_gpu_autotune_level=2 ;;
+      as_is_graph_loops) xla="$xla --xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE" ;; esac
     # a process that fails counts as compiled, so that the others do not wait for it
-    (set -o pipefail; run 480 "train_fast_compile_$v" env -u JAX_COMPILATION_CACHE_DIR XLA_FLAGS="$xla" python3 bench/train_speed.py \
+    (set -o pipefail; run 540 "train_fast_compile_$v" env -u JAX_COMPILATION_CACHE_DIR XLA_FLAGS="$xla" python3 bench/train_speed.py \
        "${common[@]}" "${flags[@]}" --profile-compile "/tmp/compile-profile-$v" \
        || touch "/tmp/compile-barrier/compiled.failed-$v") &
   done
   wait
+  exit 0
+fi
+if [ "$part" = m ]; then
+  rm -rf /tmp/level-barrier; mkdir -p /tmp/level-barrier
+  levels=(0 1 2 2_no_fusion_autotuner)
+  export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / ${#levels[@]}, 3))")
+  for level in "${levels[@]}"; do
+    xla=--xla_gpu_autotune_level=${level%%_*}
+    # level 2 with convolutions and GEMMs tuned but generic fusions left at XLA's cost model
+    [ "$level" = 2_no_fusion_autotuner ] && xla="$xla --xla_gpu_experimental_enable_fusion_autotuner=false"
+    (set -o pipefail; run 540 "train_fast_autotune$level" env -u JAX_COMPILATION_CACHE_DIR \
+       XLA_FLAGS="$xla" python3 bench/train_speed.py --preset fast --n-envs 16 \
+       --updates 2 --dtype bfloat16 --chunk 20 --timed-chunks 3 --barrier "/tmp/level-barrier:${#levels[@]}" \
+       || touch "/tmp/level-barrier/compiled.failed-$level") &
+  done
+  wait
+  exit 0
+fi
+if [ "$part" = x ]; then
+  # JAX's "all": XLA's kernel cache (compiled kernels, one file) besides the autotuning results
+  export JAX_COMPILATION_CACHE_DIR=/tmp/autotune-cache JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=all
+  c=$JAX_COMPILATION_CACHE_DIR; rm -rf "$c"; mkdir -p "$c/xla_gpu_per_fusion_autotune_cache_dir"
+  fast=(--preset fast --n-envs 16 --updates 2 --dtype bfloat16 --chunk 20 --timed-chunks 2)
+  run 330 train_fast_cold python3 bench/train_speed.py "${fast[@]}"
+  run 30 autotune_drop_executables python3 bench/xla_autotune_pack.py drop-executables
+  mv "$c/xla_gpu_kernel_cache_file" /tmp/kernel-cache-kept 2>/dev/null
+  run 200 train_fast_autotune_results python3 bench/train_speed.py "${fast[@]}"
+  run 30 autotune_drop_executables_again python3 bench/xla_autotune_pack.py drop-executables
+  mv /tmp/kernel-cache-kept "$c/xla_gpu_kernel_cache_file" 2>/dev/null
+  run 150 train_fast_autotune_and_kernel_cache python3 bench/train_speed.py "${fast[@]}"
+  run 30 autotune_pack python3 bench/xla_autotune_pack.py pack "$out/autotune.tar.gz"
   exit 0
 fi
 if [ "$part" = l ]; then

@@ -7,22 +7,73 @@ import ast
 import dataclasses
 import inspect
 import os
+import sys
+import tarfile
 import typing
 
+from mjxsort import xla_autotune
+
 DEFAULT_COMPILE_CACHE = os.path.join("~", ".cache", "mjxsort", "jax")
+
+
+def compilation_cache_dir() -> str:
+  """JAX_COMPILATION_CACHE_DIR if set, else ~/.cache/mjxsort/jax."""
+  return os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.path.expanduser(DEFAULT_COMPILE_CACHE)
+
+
+def prepare_compiler() -> str | None:
+  """The CLIs' compiler set-up, before JAX starts its backend: XLA's GPU autotuning level, then
+  the compilation cache. Returns an error message for bad settings, else None."""
+  try:
+    set_gpu_autotune_level()
+  except ValueError as e:
+    return str(e)
+  enable_compilation_cache()
+  return None
 
 
 def enable_compilation_cache() -> str:
   """Keeps compiled programs on disk (JAX's persistent cache): a second run with the same shapes
   and settings, e.g. another seed, skips compilation, which takes minutes on a GPU. The place is
   JAX_COMPILATION_CACHE_DIR if set, else ~/.cache/mjxsort/jax; MJXSORT_COMPILE_CACHE=0 turns it
-  off. Returns the directory ("" when off)."""
+  off. XLA's GPU autotuning results shipped with the package for this software go into its
+  autotune folder first (`mjxsort.xla_autotune`; MJXSORT_SHIPPED_AUTOTUNE=0 leaves them out).
+  Returns the directory ("" when off)."""
   import jax
   if os.environ.get("MJXSORT_COMPILE_CACHE") == "0":
     return ""
-  path = os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.path.expanduser(DEFAULT_COMPILE_CACHE)
+  path = compilation_cache_dir()
   jax.config.update("jax_compilation_cache_dir", path)
+  xla_caches = jax.config.jax_persistent_cache_enable_xla_caches or ""
+  if xla_caches == "all" or xla_autotune.CACHE_SUBDIR in xla_caches:
+    try:
+      if os.environ.get("MJXSORT_SHIPPED_AUTOTUNE") == "0":
+        xla_autotune.results_folder(path)
+      else:
+        xla_autotune.seed_from_shipped(path)
+    except (OSError, ValueError, tarfile.TarError) as e:  # a slower compile, not a failed run
+      print(f"warning: shipped XLA autotuning results not used: {e}", file=sys.stderr)
   return path
+
+
+GPU_AUTOTUNE_LEVEL = 2
+
+
+def set_gpu_autotune_level(environ=os.environ) -> str:
+  """Adds --xla_gpu_autotune_level=2 to XLA_FLAGS unless they name a level already. XLA still
+  times every convolution and fusion candidate, on initialised buffers, but skips level 4's
+  (its default) re-initialisation and comparison of results: on an H200 that cut the `fast`
+  training chunk's backend compile from 185 to 147 s at the same iteration time
+  (docs/PERFORMANCE.md, forty-seventh session). MJXSORT_GPU_AUTOTUNE_LEVEL=4 keeps XLA's
+  default. Must run before JAX starts its backend, which reads XLA_FLAGS once. Returns XLA_FLAGS."""
+  flags = environ.get("XLA_FLAGS", "")
+  level = environ.get("MJXSORT_GPU_AUTOTUNE_LEVEL", str(GPU_AUTOTUNE_LEVEL))
+  if level not in {str(n) for n in range(5)}:
+    raise ValueError(f"MJXSORT_GPU_AUTOTUNE_LEVEL must be 0-4, got {level!r}")
+  if "xla_gpu_autotune_level" not in flags:
+    flags = f"{flags} --xla_gpu_autotune_level={level}".strip()
+    environ["XLA_FLAGS"] = flags
+  return flags
 
 
 def field_docs(cls) -> dict[str, str]:

@@ -72,7 +72,10 @@ def compare(dirs) -> str:
 
 def main(argv=None):
   args = build_parser().parse_args(argv)
-  cli.enable_compilation_cache()
+  error = cli.prepare_compiler()
+  if error:
+    print(f"error: {error}", file=sys.stderr)
+    return 2
   if args.compare:
     try:
       print(compare(args.compare))

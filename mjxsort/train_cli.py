@@ -102,7 +102,10 @@ def _warn_if_cpu(config: RunConfig):
 
 def main(argv=None):
   args = build_parser().parse_args(argv)
-  cli.enable_compilation_cache()
+  error = cli.prepare_compiler()
+  if error:
+    print(f"error: {error}", file=sys.stderr)
+    return 2
   if args.distributed:
     import jax
     jax.distributed.initialize()

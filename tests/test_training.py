@@ -330,6 +330,30 @@ def test_compilation_cache_location_and_switch(tmp_path, monkeypatch):
     jax.config.update("jax_compilation_cache_dir", before)
 
 
+def test_gpu_autotune_level_added_unless_named():
+  from mjxsort import cli
+  env = {}
+  assert cli.set_gpu_autotune_level(env) == "--xla_gpu_autotune_level=2" == env["XLA_FLAGS"]
+  env = {"XLA_FLAGS": "--xla_dump_to=/tmp/d"}
+  assert cli.set_gpu_autotune_level(env) == "--xla_dump_to=/tmp/d --xla_gpu_autotune_level=2"
+  env = {"XLA_FLAGS": "--xla_gpu_autotune_level=4"}  # the user's own level wins
+  assert cli.set_gpu_autotune_level(env) == "--xla_gpu_autotune_level=4"
+  env = {"MJXSORT_GPU_AUTOTUNE_LEVEL": "4"}
+  assert cli.set_gpu_autotune_level(env) == "--xla_gpu_autotune_level=4"
+  with pytest.raises(ValueError, match="MJXSORT_GPU_AUTOTUNE_LEVEL must be 0-4, got 'high'"):
+    cli.set_gpu_autotune_level({"MJXSORT_GPU_AUTOTUNE_LEVEL": "high"})
+
+
+def test_bad_autotune_level_is_a_clear_error_from_both_clis(monkeypatch, capsys):
+  from mjxsort import evaluate_cli, train_cli
+  monkeypatch.setenv("MJXSORT_GPU_AUTOTUNE_LEVEL", "high")
+  assert train_cli.main(["--preset", "tiny"]) == 2
+  assert evaluate_cli.main(["--policy", "heuristic"]) == 2
+  err = capsys.readouterr().err
+  assert err.count("error: MJXSORT_GPU_AUTOTUNE_LEVEL must be 0-4, got 'high'") == 2
+  assert "Traceback" not in err
+
+
 def test_every_preset_is_a_valid_config_that_survives_its_json():
   for name in presets.PRESETS:
     config = presets.get(name)

@@ -1,0 +1,111 @@
+"""XLA's GPU autotuning results, kept in the compilation cache and shipped with the package.
+
+Most of a cold GPU compile of the training chunk is XLA's autotuner timing candidate kernels
+(docs/PERFORMANCE.md, forty-seventh session: 72 of a 147-s backend at level 2). XLA keeps each
+result in a per-fusion cache directory, one small file per (device description, instruction)
+key; JAX points XLA at `<compilation cache>/xla_gpu_per_fusion_autotune_cache_dir` whenever its
+persistent cache is on. Results measured on a card and packed by `bench/xla_autotune_pack.py`
+ship under `mjxsort/data/xla_autotune/*.tar.gz`; `seed_from_shipped` copies them into the cache
+before the first compile, so that a fresh machine with the same card and software skips most
+of the timing. XLA's key names the device but not the software, so an archive is used only
+where its manifest's software versions (jaxlib, the CUDA plugin, cuDNN) equal this
+installation's; a file already in the cache is never replaced.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import io
+import json
+import os
+import pathlib
+import re
+import tarfile
+
+CACHE_SUBDIR = "xla_gpu_per_fusion_autotune_cache_dir"  # the name JAX gives it in its cache dir
+SHIPPED_DIR = pathlib.Path(__file__).parent / "data" / "xla_autotune"
+MANIFEST = "manifest.json"
+# the distributions whose versions decide what XLA's autotuner picks for a given kernel
+_SOFTWARE = re.compile(r"^(jaxlib|jax-cuda\d+-plugin|jax-cuda\d+-pjrt|nvidia-cudnn-cu\d+)$")
+
+
+def software_versions() -> dict[str, str]:
+  """{distribution: version} of the installed jaxlib, JAX CUDA plugin and cuDNN packages."""
+  versions = {}
+  for dist in importlib.metadata.distributions():
+    name = re.sub(r"[-_.]+", "-", (dist.metadata["Name"] or "").lower())
+    if _SOFTWARE.match(name):
+      versions[name] = dist.version
+  return dict(sorted(versions.items()))
+
+
+def read_manifest(archive: pathlib.Path) -> dict:
+  with tarfile.open(archive, "r:gz") as tar:
+    try:
+      member = tar.getmember(MANIFEST)
+    except KeyError:
+      raise ValueError(f"{archive}: no {MANIFEST} in the archive") from None
+    return json.load(tar.extractfile(member))
+
+
+def results_folder(cache_dir: str) -> pathlib.Path:
+  """`cache_dir`'s autotune folder, created (XLA is said not to create it before writing)."""
+  folder = pathlib.Path(cache_dir) / CACHE_SUBDIR
+  folder.mkdir(parents=True, exist_ok=True)
+  return folder
+
+
+def seed_from_shipped(cache_dir: str, shipped_dir: pathlib.Path | None = None,
+                      versions: dict[str, str] | None = None) -> int:
+  """Copies the shipped autotuning results (`shipped_dir`, default SHIPPED_DIR) whose manifest
+  matches `versions` (default: this installation's) into `cache_dir`'s autotune folder. Skips
+  files already there. Returns the number of files added."""
+  target = results_folder(cache_dir)
+  archives = sorted(pathlib.Path(SHIPPED_DIR if shipped_dir is None else shipped_dir).glob("*.tar.gz"))
+  if not archives:
+    return 0
+  versions = software_versions() if versions is None else versions
+  added = 0
+  for archive in archives:
+    if read_manifest(archive).get("software") != versions:
+      continue  # another jaxlib, plugin or cuDNN: its picks may not exist or be best here
+    with tarfile.open(archive, "r:gz") as tar:
+      for member in tar.getmembers():
+        name = member.name
+        if name == MANIFEST or not member.isfile():
+          continue
+        if "/" in name or name.startswith("."):
+          raise ValueError(f"{archive}: unexpected member {name!r} (results are flat files)")
+        path = target / name
+        if path.exists():
+          continue
+        tmp = path.with_name(f".{name}.{os.getpid()}.seeding")  # processes may seed side by side
+        tmp.write_bytes(tar.extractfile(member).read())
+        try:  # a whole file or none (XLA may read the folder meanwhile); a link never replaces
+          os.link(tmp, path)
+          added += 1
+        except FileExistsError:  # written meanwhile by XLA or another process: theirs stays
+          pass
+        finally:
+          tmp.unlink()
+  return added
+
+
+def pack(cache_dir: str, out_path: str, device: str) -> int:
+  """Writes the autotune folder's results and a manifest (device, software versions) to the
+  tar.gz `out_path`, which must not exist. Returns the number of results packed."""
+  source = pathlib.Path(cache_dir) / CACHE_SUBDIR
+  if os.path.exists(out_path):
+    raise ValueError(f"{out_path} exists; choose another name")
+  files = sorted(p for p in source.iterdir()  # not files being written (temporary names)
+                 if p.is_file() and not p.name.startswith(".") and ".tmp" not in p.name) \
+      if source.is_dir() else []
+  manifest = json.dumps({"device": device, "software": software_versions(), "results": len(files)},
+                        indent=1).encode()
+  with tarfile.open(out_path, "w:gz") as tar:
+    info = tarfile.TarInfo(MANIFEST)
+    info.size = len(manifest)
+    tar.addfile(info, io.BytesIO(manifest))
+    for p in files:
+      tar.add(p, arcname=p.name)
+  return len(files)

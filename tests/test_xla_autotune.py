@@ -1,0 +1,99 @@
+"""Shipped XLA autotuning results: copied into the compilation cache only for the same software,
+never over a file already there, and never outside the cache's autotune folder."""
+
+import importlib.metadata
+import io
+import json
+import tarfile
+
+import jax
+import pytest
+
+from mjxsort import cli, xla_autotune
+
+VERSIONS = {"jaxlib": "9.9.9", "jax-cuda13-plugin": "9.9.9", "nvidia-cudnn-cu13": "9.1.0"}
+
+
+def write_archive(path, members: dict[str, bytes], software=VERSIONS):
+  """A shipped archive built by hand (tarfile), independent of xla_autotune.pack."""
+  manifest = json.dumps({"device": "NVIDIA H200", "software": software}).encode()
+  with tarfile.open(path, "w:gz") as tar:
+    for name, data in {"manifest.json": manifest, **members}.items():
+      info = tarfile.TarInfo(name)
+      info.size = len(data)
+      tar.addfile(info, io.BytesIO(data))
+
+
+def test_seeding_adds_missing_results_and_keeps_existing_ones(tmp_path):
+  shipped = tmp_path / "shipped"
+  shipped.mkdir()
+  write_archive(shipped / "h200.tar.gz", {"k1.textproto": b"shipped 1", "k2.textproto": b"shipped 2"})
+  folder = tmp_path / "cache" / "xla_gpu_per_fusion_autotune_cache_dir"
+  folder.mkdir(parents=True)
+  (folder / "k1.textproto").write_bytes(b"measured here")
+  assert xla_autotune.seed_from_shipped(str(tmp_path / "cache"), shipped, VERSIONS) == 1
+  assert (folder / "k1.textproto").read_bytes() == b"measured here"
+  assert (folder / "k2.textproto").read_bytes() == b"shipped 2"
+  assert sorted(p.name for p in folder.iterdir()) == ["k1.textproto", "k2.textproto"]
+  assert xla_autotune.seed_from_shipped(str(tmp_path / "cache"), shipped, VERSIONS) == 0
+
+
+def test_seeding_skips_archives_of_other_software_but_makes_the_folder(tmp_path):
+  shipped = tmp_path / "shipped"
+  shipped.mkdir()
+  write_archive(shipped / "old.tar.gz", {"k1.textproto": b"x"}, software={**VERSIONS, "jaxlib": "0.1"})
+  assert xla_autotune.seed_from_shipped(str(tmp_path / "cache"), shipped, VERSIONS) == 0
+  folder = tmp_path / "cache" / "xla_gpu_per_fusion_autotune_cache_dir"
+  assert folder.is_dir() and not any(folder.iterdir())  # XLA writes its own results only there
+
+
+def test_an_archive_member_outside_the_folder_is_refused(tmp_path):
+  shipped = tmp_path / "shipped"
+  shipped.mkdir()
+  write_archive(shipped / "bad.tar.gz", {"../escape.textproto": b"x"})
+  with pytest.raises(ValueError, match=r"unexpected member '\.\./escape\.textproto'"):
+    xla_autotune.seed_from_shipped(str(tmp_path / "cache"), shipped, VERSIONS)
+  assert not (tmp_path / "cache" / "escape.textproto").exists()
+
+
+def test_pack_writes_the_results_and_a_manifest_and_never_overwrites(tmp_path):
+  folder = tmp_path / "cache" / "xla_gpu_per_fusion_autotune_cache_dir"
+  folder.mkdir(parents=True)
+  (folder / "a.textproto").write_bytes(b"result a")
+  (folder / ".a.textproto.tmp").write_bytes(b"half-written")
+  (folder / "b.textproto.tmp.1234").write_bytes(b"half-written")
+  out = tmp_path / "out.tar.gz"
+  assert xla_autotune.pack(str(tmp_path / "cache"), str(out), "NVIDIA H200") == 1
+  with tarfile.open(out, "r:gz") as tar:
+    assert sorted(tar.getnames()) == ["a.textproto", "manifest.json"]
+    assert tar.extractfile("a.textproto").read() == b"result a"
+    manifest = json.load(tar.extractfile("manifest.json"))
+  assert manifest["device"] == "NVIDIA H200" and manifest["results"] == 1
+  assert manifest["software"]["jaxlib"] == importlib.metadata.version("jaxlib")
+  before = out.read_bytes()
+  with pytest.raises(ValueError, match="exists"):
+    xla_autotune.pack(str(tmp_path / "cache"), str(out), "NVIDIA H200")
+  assert out.read_bytes() == before
+
+
+def test_the_cli_cache_seeds_shipped_results_and_survives_a_broken_archive(tmp_path, monkeypatch, capsys):
+  before = jax.config.jax_compilation_cache_dir
+  shipped = tmp_path / "shipped"
+  shipped.mkdir()
+  write_archive(shipped / "here.tar.gz", {"k.textproto": b"r"}, software=xla_autotune.software_versions())
+  monkeypatch.setattr(xla_autotune, "SHIPPED_DIR", shipped)
+  monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "cache"))
+  monkeypatch.delenv("MJXSORT_COMPILE_CACHE", raising=False)
+  try:
+    assert cli.enable_compilation_cache() == str(tmp_path / "cache")
+    assert (tmp_path / "cache" / "xla_gpu_per_fusion_autotune_cache_dir" / "k.textproto").read_bytes() == b"r"
+    (shipped / "zz-broken.tar.gz").write_bytes(b"not a tar")
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "cache2"))
+    assert cli.enable_compilation_cache() == str(tmp_path / "cache2")
+    assert "warning: shipped XLA autotuning results not used" in capsys.readouterr().err
+    monkeypatch.setenv("MJXSORT_SHIPPED_AUTOTUNE", "0")
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "cache3"))
+    assert cli.enable_compilation_cache() == str(tmp_path / "cache3")
+    assert not any((tmp_path / "cache3" / "xla_gpu_per_fusion_autotune_cache_dir").iterdir())
+  finally:
+    jax.config.update("jax_compilation_cache_dir", before)
