@@ -25,8 +25,11 @@
 #   m: the `fast` chunk's cold compile and iteration under XLA's autotuning levels 0, 1 and 2 (0:
 #      no timing of candidates, XLA's heuristic choices; 1: timing on uninitialised buffers), and
 #      level 2 without XLA's fusion autotuner (generic fusions keep the cost model's choice; the
-#      ~9,000 candidate kernels XLA compiled at level 4 were presumably those), four processes side
-#      by side as in k
+#      ~9,000 candidate kernels XLA compiled at level 4 were presumably those), and level 2 with
+#      matrix products left to cuBLAS instead of Triton GEMM kernels (--xla_gpu_enable_triton_gemm=false:
+#      the chunk's 86 distinct dot_generals, bench/learner_cost.py --chunk fast, 43 of them the
+#      environment step's and none the update's, are the other candidate source of those kernels,
+#      each tried in many tilings), five processes side by side as in k
 #   x: what XLA's autotuning results kept on disk give a compile (what results shipped in
 #      mjxsort/data/xla_autotune give a fresh machine): the `fast` chunk compiled cold into an
 #      empty compilation cache, whose autotune folder fills, then in a second process with the
@@ -82,12 +85,14 @@ if [ "$part" = k ]; then
 fi
 if [ "$part" = m ]; then
   rm -rf /tmp/level-barrier; mkdir -p /tmp/level-barrier
-  levels=(0 1 2 2_no_fusion_autotuner)
+  levels=(0 1 2 2_no_fusion_autotuner 2_no_triton_gemm)
   export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / ${#levels[@]}, 3))")
   for level in "${levels[@]}"; do
     xla=--xla_gpu_autotune_level=${level%%_*}
     # level 2 with convolutions and GEMMs tuned but generic fusions left at XLA's cost model
     [ "$level" = 2_no_fusion_autotuner ] && xla="$xla --xla_gpu_experimental_enable_fusion_autotuner=false"
+    # level 2 with every matrix product a cuBLAS call (its few algorithms timed), none a Triton kernel
+    [ "$level" = 2_no_triton_gemm ] && xla="$xla --xla_gpu_enable_triton_gemm=false"
     (set -o pipefail; run 540 "train_fast_autotune$level" env -u JAX_COMPILATION_CACHE_DIR \
        XLA_FLAGS="$xla" python3 bench/train_speed.py --preset fast --n-envs 16 \
        --updates 2 --dtype bfloat16 --chunk 20 --timed-chunks 3 --barrier "/tmp/level-barrier:${#levels[@]}" \

@@ -9,9 +9,9 @@ do not).
   --act SCENES: the acting program instead (Q + mask forward on every rotation, UCB, argmax), as
   bench/learner_speed.py times it.
   python bench/learner_cost.py --chunk PRESET [--pad-acting] [--joint-next-forward]: the distinct
-  convolutions of that preset's whole training chunk (train.py's program; lowered only, no costs:
-  it holds loops); --pad-acting with TrainConfig.pad_acting_to_batch, --joint-next-forward with
-  AgentConfig.joint_next_forward.
+  convolutions and matrix products of that preset's whole training chunk (train.py's program on a
+  GPU, the masked solver included; lowered only, no costs: it holds loops); --pad-acting with
+  TrainConfig.pad_acting_to_batch, --joint-next-forward with AgentConfig.joint_next_forward.
 The networks are built with XLA's own gradient convolutions, as on a GPU (not mjxsort.cpu_conv's).
 """
 
@@ -60,6 +60,12 @@ def distinct_convolutions(stablehlo_text: str) -> int:
   """Convolutions that differ in shapes, dtypes or window: XLA's GPU autotuner times candidate
   kernels once per distinct one in a compilation, so this counts its work."""
   return len(convolution_signatures(stablehlo_text))
+
+
+def dot_signatures(stablehlo_text: str) -> set[str]:
+  """The distinct matrix products (dot_general) of a program: dimensions, precision and shapes.
+  On a GPU XLA may emit each as a Triton kernel whose tilings its autotuner compiles and times."""
+  return set(re.findall(r"stablehlo\.dot_general\s+%[^,]+, %[^,]+,(.*)", stablehlo_text))
 
 
 def main():
@@ -120,7 +126,8 @@ def chunk_convolutions(preset: str, pad_acting: bool, joint_next_forward: bool =
   from mjxsort import presets, replay as rp
   from mjxsort.training import make_train
   config = presets.with_overrides(presets.get(preset), dict(train=dict(pad_acting_to_batch=pad_acting),
-                                                           agent=dict(joint_next_forward=joint_next_forward)))
+                                                           agent=dict(joint_next_forward=joint_next_forward),
+                                                           env=dict(solver_without_control_flow=True)))
   _, agent, init, run_chunk = make_train(config)
   state = jax.eval_shape(init, jax.random.PRNGKey(0))
   text = jax.jit(run_chunk).lower(state, 2).as_text()
@@ -129,7 +136,8 @@ def chunk_convolutions(preset: str, pad_acting: bool, joint_next_forward: bool =
   emit(bench="chunk_convolutions", preset=preset, pad_acting_to_batch=pad_acting,
        joint_next_forward=joint_next_forward, backend=jax.default_backend(),
        n_envs=config.train.n_envs, batch=config.replay.batch_size, size=config.env.heightmap_size,
-       distinct_convolutions=distinct_convolutions(text), update_distinct_convolutions=distinct_convolutions(update))
+       distinct_convolutions=distinct_convolutions(text), update_distinct_convolutions=distinct_convolutions(update),
+       dots=text.count("stablehlo.dot_general"), distinct_dots=len(dot_signatures(text)))
 
 
 if __name__ == "__main__":

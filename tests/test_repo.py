@@ -80,3 +80,7 @@ def test_conv_io_bytes_counts_each_convolution_and_its_operands():
   assert learner_cost.distinct_convolutions(both_grads) == 3
   twice = jax.jit(lambda x, w: conv(x, w) + conv(2 * x, w)).lower(x, w).as_text()
   assert learner_cost.conv_io_bytes(twice)[0] == 2 and learner_cost.distinct_convolutions(twice) == 1
+  # matrix products: two of one shape and one of another, by hand
+  a, b = jnp.ones((4, 3)), jnp.ones((3, 5))
+  dots = jax.jit(lambda a, b: (a @ b, (2 * a) @ b, b.T @ a.T)).lower(a, b).as_text()
+  assert dots.count("stablehlo.dot_general") == 3 and len(learner_cost.dot_signatures(dots)) == 2
