@@ -56,6 +56,15 @@ run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, 
   echo "== $name: $*" >&2
   timeout "$limit" "$@" 2>>"$out/stderr.log" | tee "$out/$name.jsonl"
 }
+side_by_side() {  # side_by_side BARRIER N NAME XLA_FLAGS train_speed.py-args...: one of N processes that
+  # compile with no compilation cache, each with its share of the card (JAX takes 75 % by default),
+  # and are then timed one at a time (train_speed.py --barrier); one that fails counts as compiled,
+  # so that the others do not wait for it
+  local barrier=$1 n=$2 name=$3 xla=$4; shift 4
+  (set -o pipefail; run 540 "$name" env -u JAX_COMPILATION_CACHE_DIR XLA_FLAGS="$xla" \
+     XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $n, 3))") python3 bench/train_speed.py \
+     "$@" --barrier "$barrier:$n" || touch "$barrier/compiled.failed-$name") &
+}
 heuristic() {
   echo "== heuristic on the protocol" >&2
   timeout 110 python3 evaluate.py --policy heuristic --out /tmp/heuristic-eval --force >>"$out/stderr.log" 2>&1
@@ -65,20 +74,15 @@ heuristic() {
 if [ "$part" = k ]; then
   rm -rf /tmp/compile-barrier; mkdir -p /tmp/compile-barrier
   variants=(as_is pad pad_joint pad_joint_autotune2 as_is_graph_loops)
-  common=(--preset fast --n-envs 16 --updates 2 --dtype bfloat16 --chunk 20 --timed-chunks 3
-          --barrier "/tmp/compile-barrier:${#variants[@]}")
-  # JAX takes 75 % of the card per process by default: side by side, each gets its share
-  export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / ${#variants[@]}, 3))")
+  common=(--preset fast --n-envs 16 --updates 2 --dtype bfloat16 --chunk 20 --timed-chunks 3)
   for v in "${variants[@]}"; do
     # XLA's own autotuning level (4) but where the variant says 2 (the CLIs' default since the forty-seventh session)
     flags=(); xla=--xla_gpu_autotune_level=4
     case $v in pad) flags=(--pad-acting) ;; pad_joint) flags=(--pad-acting --joint-next-forward) ;;
       pad_joint_autotune2) flags=(--pad-acting --joint-next-forward); xla=--xla_gpu_autotune_level=2 ;;
       as_is_graph_loops) xla="$xla --xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE" ;; esac
-    # a process that fails counts as compiled, so that the others do not wait for it
-    (set -o pipefail; run 540 "train_fast_compile_$v" env -u JAX_COMPILATION_CACHE_DIR XLA_FLAGS="$xla" python3 bench/train_speed.py \
-       "${common[@]}" "${flags[@]}" --profile-compile "/tmp/compile-profile-$v" \
-       || touch "/tmp/compile-barrier/compiled.failed-$v") &
+    side_by_side /tmp/compile-barrier ${#variants[@]} "train_fast_compile_$v" "$xla" \
+      "${common[@]}" "${flags[@]}" --profile-compile "/tmp/compile-profile-$v"
   done
   wait
   exit 0
@@ -86,17 +90,14 @@ fi
 if [ "$part" = m ]; then
   rm -rf /tmp/level-barrier; mkdir -p /tmp/level-barrier
   levels=(0 1 2 2_no_fusion_autotuner 2_no_triton_gemm)
-  export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / ${#levels[@]}, 3))")
   for level in "${levels[@]}"; do
     xla=--xla_gpu_autotune_level=${level%%_*}
     # level 2 with convolutions and GEMMs tuned but generic fusions left at XLA's cost model
     [ "$level" = 2_no_fusion_autotuner ] && xla="$xla --xla_gpu_experimental_enable_fusion_autotuner=false"
     # level 2 with every matrix product a cuBLAS call (its few algorithms timed), none a Triton kernel
     [ "$level" = 2_no_triton_gemm ] && xla="$xla --xla_gpu_enable_triton_gemm=false"
-    (set -o pipefail; run 540 "train_fast_autotune$level" env -u JAX_COMPILATION_CACHE_DIR \
-       XLA_FLAGS="$xla" python3 bench/train_speed.py --preset fast --n-envs 16 \
-       --updates 2 --dtype bfloat16 --chunk 20 --timed-chunks 3 --barrier "/tmp/level-barrier:${#levels[@]}" \
-       || touch "/tmp/level-barrier/compiled.failed-$level") &
+    side_by_side /tmp/level-barrier ${#levels[@]} "train_fast_autotune$level" "$xla" \
+      --preset fast --n-envs 16 --updates 2 --dtype bfloat16 --chunk 20 --timed-chunks 3
   done
   wait
   exit 0
