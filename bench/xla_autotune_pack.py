@@ -29,7 +29,7 @@ def main(argv=None):
   args = parser.parse_args(argv)
   cache = cli.compilation_cache_dir()
   folder = pathlib.Path(cache) / xla_autotune.CACHE_SUBDIR
-  results = [p for p in folder.iterdir() if p.is_file()] if folder.is_dir() else []
+  results = [folder / name for name in xla_autotune.result_files(cache)]
   kernels = pathlib.Path(cache) / "xla_gpu_kernel_cache_file"  # jax_persistent_cache_enable_xla_caches=all
   row = dict(action=args.action, cache=cache, autotune_results=len(results),
              autotune_bytes=sum(p.stat().st_size for p in results),

@@ -3,7 +3,8 @@
 Most of a cold GPU compile of the training chunk is XLA's autotuner timing candidate kernels
 (docs/PERFORMANCE.md, forty-seventh session: 72 of a 147-s backend at level 2). XLA keeps each
 result in a per-fusion cache directory, one small file per (device description, instruction)
-key; JAX points XLA at `<compilation cache>/xla_gpu_per_fusion_autotune_cache_dir` whenever its
+key (jaxlib 0.11's XLA puts them in a subfolder named after a fingerprint of the device and
+its own version, e.g. `699b92c0fb30cb16/<key>.pb`; older ones wrote flat files); JAX points XLA at `<compilation cache>/xla_gpu_per_fusion_autotune_cache_dir` whenever its
 persistent cache is on. Results measured on a card and packed by `bench/xla_autotune_pack.py`
 ship under `mjxsort/data/xla_autotune/*.tar.gz`; `seed_from_shipped` copies them into the cache
 before the first compile, so that a fresh machine with the same card and software skips most
@@ -27,6 +28,25 @@ SHIPPED_DIR = pathlib.Path(__file__).parent / "data" / "xla_autotune"
 MANIFEST = "manifest.json"
 # the distributions whose versions decide what XLA's autotuner picks for a given kernel
 _SOFTWARE = re.compile(r"^(jaxlib|jax-cuda\d+-plugin|jax-cuda\d+-pjrt|nvidia-cudnn-cu\d+)$")
+# one path part of a result: a plain name, never hidden nor a temporary file XLA is writing
+_PART = re.compile(r"^[A-Za-z0-9_-][A-Za-z0-9_.-]*$")
+
+
+def _is_result_name(relative: str) -> bool:
+  """`key.pb` or `fingerprint/key.pb`: at most one folder, no hidden or temporary part."""
+  parts = relative.split("/")
+  return len(parts) <= 2 and all(_PART.match(q) and ".tmp" not in q for q in parts)
+
+
+def result_files(cache_dir: str) -> list[str]:
+  """The results in `cache_dir`'s autotune folder, as paths relative to it ("/"-separated):
+  files at its top and in its subfolders one level down."""
+  folder = pathlib.Path(cache_dir) / CACHE_SUBDIR
+  if not folder.is_dir():
+    return []
+  found = [p.relative_to(folder).as_posix() for p in [*folder.glob("*"), *folder.glob("*/*")]
+           if p.is_file()]
+  return sorted(name for name in found if _is_result_name(name))
 
 
 def software_versions() -> dict[str, str]:
@@ -74,12 +94,14 @@ def seed_from_shipped(cache_dir: str, shipped_dir: pathlib.Path | None = None,
         name = member.name
         if name == MANIFEST or not member.isfile():
           continue
-        if "/" in name or name.startswith("."):
-          raise ValueError(f"{archive}: unexpected member {name!r} (results are flat files)")
+        if not _is_result_name(name):
+          raise ValueError(f"{archive}: unexpected member {name!r} "
+                           "(results are KEY or FINGERPRINT/KEY, plain names)")
         path = target / name
         if path.exists():
           continue
-        tmp = path.with_name(f".{name}.{os.getpid()}.seeding")  # processes may seed side by side
+        path.parent.mkdir(exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.seeding")  # processes may seed side by side
         tmp.write_bytes(tar.extractfile(member).read())
         try:  # a whole file or none (XLA may read the folder meanwhile); a link never replaces
           os.link(tmp, path)
@@ -91,21 +113,21 @@ def seed_from_shipped(cache_dir: str, shipped_dir: pathlib.Path | None = None,
   return added
 
 
-def pack(cache_dir: str, out_path: str, device: str) -> int:
-  """Writes the autotune folder's results and a manifest (device, software versions) to the
-  tar.gz `out_path`, which must not exist. Returns the number of results packed."""
+def pack(cache_dir: str, out_path: str, device: str, software: dict[str, str] | None = None) -> int:
+  """Writes the autotune folder's results and a manifest (device, software versions: `software`,
+  default this installation's) to the tar.gz `out_path`, which must not exist. Returns the number
+  of results packed."""
   source = pathlib.Path(cache_dir) / CACHE_SUBDIR
   if os.path.exists(out_path):
     raise ValueError(f"{out_path} exists; choose another name")
-  files = sorted(p for p in source.iterdir()  # not files being written (temporary names)
-                 if p.is_file() and not p.name.startswith(".") and ".tmp" not in p.name) \
-      if source.is_dir() else []
-  manifest = json.dumps({"device": device, "software": software_versions(), "results": len(files)},
+  files = result_files(cache_dir)  # not files being written (temporary names)
+  software = software_versions() if software is None else software
+  manifest = json.dumps({"device": device, "software": software, "results": len(files)},
                         indent=1).encode()
   with tarfile.open(out_path, "w:gz") as tar:
     info = tarfile.TarInfo(MANIFEST)
     info.size = len(manifest)
     tar.addfile(info, io.BytesIO(manifest))
-    for p in files:
-      tar.add(p, arcname=p.name)
+    for name in files:
+      tar.add(source / name, arcname=name)
   return len(files)

@@ -97,3 +97,50 @@ def test_the_cli_cache_seeds_shipped_results_and_survives_a_broken_archive(tmp_p
     assert not any((tmp_path / "cache3" / "xla_gpu_per_fusion_autotune_cache_dir").iterdir())
   finally:
     jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_results_in_a_fingerprint_subfolder_are_packed_and_seeded_with_their_folder(tmp_path):
+  """jaxlib 0.11's XLA writes `<fingerprint>/<key>.pb` (seen on an H100); both layouts travel."""
+  folder = tmp_path / "cache" / "xla_gpu_per_fusion_autotune_cache_dir"
+  (folder / "699b92c0fb30cb16").mkdir(parents=True)
+  (folder / "699b92c0fb30cb16" / "ec7e.pb").write_bytes(b"nested result")
+  (folder / "699b92c0fb30cb16" / ".ec7f.pb.tmp").write_bytes(b"half-written")
+  (folder / "flat.textproto").write_bytes(b"flat result")
+  out = tmp_path / "out.tar.gz"
+  assert xla_autotune.pack(str(tmp_path / "cache"), str(out), "NVIDIA H100") == 2
+  with tarfile.open(out, "r:gz") as tar:
+    assert sorted(tar.getnames()) == ["699b92c0fb30cb16/ec7e.pb", "flat.textproto", "manifest.json"]
+  shipped = tmp_path / "shipped"
+  shipped.mkdir()
+  write_archive(shipped / "h100.tar.gz", {"699b92c0fb30cb16/ec7e.pb": b"nested result",
+                                          "699b92c0fb30cb16/ec80.pb": b"another"})
+  fresh = tmp_path / "fresh"
+  assert xla_autotune.seed_from_shipped(str(fresh), shipped, VERSIONS) == 2
+  seeded = fresh / "xla_gpu_per_fusion_autotune_cache_dir" / "699b92c0fb30cb16"
+  assert sorted(p.name for p in seeded.iterdir()) == ["ec7e.pb", "ec80.pb"]
+  assert (seeded / "ec80.pb").read_bytes() == b"another"
+
+
+@pytest.mark.parametrize("member", ["a/b/c.pb", ".hidden/k.pb", "fp/.k.pb", "/abs.pb", "fp/../k.pb"])
+def test_members_deeper_than_one_folder_or_hidden_are_refused(tmp_path, member):
+  shipped = tmp_path / "shipped"
+  shipped.mkdir()
+  write_archive(shipped / "bad.tar.gz", {member: b"x"})
+  with pytest.raises(ValueError, match="unexpected member"):
+    xla_autotune.seed_from_shipped(str(tmp_path / "cache"), shipped, VERSIONS)
+  assert [p.name for p in (tmp_path / "cache").rglob("*")] == ["xla_gpu_per_fusion_autotune_cache_dir"]
+
+
+def test_every_shipped_archive_has_a_manifest_naming_its_card_software_and_results():
+  archives = sorted(xla_autotune.SHIPPED_DIR.glob("*.tar.gz"))
+  assert archives, "mjxsort/data/xla_autotune/ ships no archive"
+  for archive in archives:
+    manifest = xla_autotune.read_manifest(archive)
+    assert manifest["device"].startswith("NVIDIA "), archive
+    software = manifest["software"]
+    assert "jaxlib" in software and any(k.startswith("nvidia-cudnn") for k in software), archive
+    with tarfile.open(archive, "r:gz") as tar:
+      results = [m for m in tar.getmembers() if m.name != "manifest.json"]
+    assert len(results) == manifest["results"] > 0, archive
+    assert all(m.isfile() and len(m.name.split("/")) <= 2 and not m.name.startswith(".")
+               for m in results), archive

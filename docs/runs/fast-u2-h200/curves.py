@@ -22,7 +22,7 @@ def complete_pct(d):
     return json.load(f)["complete_pct"]
 
 
-def save_protocol_figure(path, series):
+def save_protocol_figure(path, series, ylabel="protocol complete % (40 scenes, seed 0)"):
   """Protocol completion against iterations, one line per {label: {iteration: evaluation dir}};
   the stages evaluated on the CPU (directories ending in -cpu) marked."""
   fig, ax = plt.subplots(figsize=(6, 4))
@@ -34,7 +34,7 @@ def save_protocol_figure(path, series):
         ax.annotate("CPU", (it, complete_pct(evals[it])), textcoords="offset points", xytext=(4, 6), fontsize=8)
   ax.axhline(95, color="gray", ls="--", lw=1, label="thesis (40,000 iterations)")
   ax.set_xlabel("iteration (16 scenes, 2 updates of 32 each)")
-  ax.set_ylabel("protocol complete % (40 scenes, seed 0)")
+  ax.set_ylabel(ylabel)
   ax.set_ylim(0, 100)
   ax.legend(fontsize=8)
   fig.tight_layout()

@@ -1,0 +1,32 @@
+"""curves.png: the `fast` preset's seeds each trained in one 9-minute command (seed 0 and 2 on an
+H100, seed 1 on an H200, 2026-12-22) against seed 0's seventh run (two commands, H200,
+2026-12-21), over iterations; protocol.png: their protocol completion (test step: plain SGD 3e-4)
+against iterations. Run in docs/runs: python fast-seeds/curves.py"""
+import runpy
+
+from mjxsort import compare, plots
+
+sixth_script = runpy.run_path("fast-u2-h200/curves.py")  # its protocol figure
+seventh = "fast-u2-t120-h200"
+protocol = {
+    "seed 0, seventh run (two commands, H200)": {
+        2000: f"{seventh}/it2000/eval-sgd3e-4", 3000: f"{seventh}/snapshot3000-eval-sgd3e-4-cpu",
+        4000: f"{seventh}/snapshot4000-eval-sgd3e-4", 5000: f"{seventh}/snapshot5000-eval-sgd3e-4-cpu",
+        6000: f"{seventh}/snapshot6000-eval-sgd3e-4-cpu", 6600: f"{seventh}/it6600/eval-sgd3e-4"},
+    "seed 0, one command (H100)": {2000: "fast-seed0-onecmd-h100/snapshot2000-eval-sgd3e-4",
+                                   4200: "fast-seed0-onecmd-h100/eval-sgd3e-4"},
+    "seed 2, one command (H100)": {3600: "fast-seed2-onecmd-h100/eval-sgd3e-4"},
+}
+
+
+if __name__ == "__main__":
+  one_command = [*compare.load_seeds("fast-seed0-onecmd-h100"), *compare.load_seeds("fast-seed1-h200"),
+                 *compare.load_seeds("fast-seed2-onecmd-h100")]
+  groups = {"seeds 0-2, one 9-minute command each": one_command,
+            "seed 0, seventh run (two commands)": compare.load_seeds(f"{seventh}/it6600")}
+  plots.save_run_comparison("fast-seeds/curves.png", groups,
+                            keys=("objects_sorted", "completion_rate", "change_rate", "mean_q"),
+                            x=compare.X_AXES["iteration"])
+  sixth_script["save_protocol_figure"]("fast-seeds/protocol.png", protocol,
+                                       ylabel="protocol complete % (40 scenes)")
+  print("wrote fast-seeds/curves.png, fast-seeds/protocol.png")
