@@ -3,12 +3,13 @@
 Most of a cold GPU compile of the training chunk is XLA's autotuner timing candidate kernels
 (docs/PERFORMANCE.md, forty-seventh session: 72 of a 147-s backend at level 2). XLA keeps each
 result in a per-fusion cache directory, one small file per (device description, instruction)
-key (jaxlib 0.11's XLA puts them in a subfolder named after a fingerprint of the device and
-its own version, e.g. `699b92c0fb30cb16/<key>.pb`; older ones wrote flat files); JAX points XLA at `<compilation cache>/xla_gpu_per_fusion_autotune_cache_dir` whenever its
-persistent cache is on. Results measured on a card and packed by `bench/xla_autotune_pack.py`
-ship under `mjxsort/data/xla_autotune/*.tar.gz`; `seed_from_shipped` copies them into the cache
-before the first compile, so that a fresh machine with the same card and software skips most
-of the timing. XLA's key names the device but not the software, so an archive is used only
+key (jaxlib 0.11's XLA puts them in a subfolder named after a fingerprint, of the device we
+think, e.g. `699b92c0fb30cb16/<key>.pb` on an H100; flat files are taken too); JAX points XLA at
+`<compilation cache>/xla_gpu_per_fusion_autotune_cache_dir` whenever its persistent cache is on.
+Results measured on a card and packed by `bench/xla_autotune_pack.py` ship under
+`mjxsort/data/xla_autotune/*.tar.gz`; `seed_from_shipped` copies them into the cache before the
+first compile, so that a fresh machine with the same card and software skips most of the timing.
+XLA's key names the device but not the software, so an archive is used only
 where its manifest's software versions (jaxlib, the CUDA plugin, cuDNN) equal this
 installation's; a file already in the cache is never replaced.
 """
@@ -59,13 +60,17 @@ def software_versions() -> dict[str, str]:
   return dict(sorted(versions.items()))
 
 
+def _manifest_of(tar: tarfile.TarFile, archive: pathlib.Path) -> dict:
+  try:
+    member = tar.getmember(MANIFEST)
+  except KeyError:
+    raise ValueError(f"{archive}: no {MANIFEST} in the archive") from None
+  return json.load(tar.extractfile(member))
+
+
 def read_manifest(archive: pathlib.Path) -> dict:
   with tarfile.open(archive, "r:gz") as tar:
-    try:
-      member = tar.getmember(MANIFEST)
-    except KeyError:
-      raise ValueError(f"{archive}: no {MANIFEST} in the archive") from None
-    return json.load(tar.extractfile(member))
+    return _manifest_of(tar, archive)
 
 
 def results_folder(cache_dir: str) -> pathlib.Path:
@@ -87,9 +92,9 @@ def seed_from_shipped(cache_dir: str, shipped_dir: pathlib.Path | None = None,
   versions = software_versions() if versions is None else versions
   added = 0
   for archive in archives:
-    if read_manifest(archive).get("software") != versions:
-      continue  # another jaxlib, plugin or cuDNN: its picks may not exist or be best here
     with tarfile.open(archive, "r:gz") as tar:
+      if _manifest_of(tar, archive).get("software") != versions:
+        continue  # another jaxlib, plugin or cuDNN: its picks may not exist or be best here
       for member in tar.getmembers():
         name = member.name
         if name == MANIFEST or not member.isfile():

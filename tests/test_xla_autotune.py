@@ -144,3 +144,15 @@ def test_every_shipped_archive_has_a_manifest_naming_its_card_software_and_resul
     assert len(results) == manifest["results"] > 0, archive
     assert all(m.isfile() and len(m.name.split("/")) <= 2 and not m.name.startswith(".")
                for m in results), archive
+
+
+def test_the_shipped_archives_seed_a_fresh_cache_for_their_own_software_only(tmp_path):
+  for archive in sorted(xla_autotune.SHIPPED_DIR.glob("*.tar.gz")):
+    manifest = xla_autotune.read_manifest(archive)
+    cache = tmp_path / archive.name
+    other = {**manifest["software"], "jaxlib": "0.0.1"}
+    assert xla_autotune.seed_from_shipped(str(cache), versions=other) == 0
+    added = xla_autotune.seed_from_shipped(str(cache), versions=manifest["software"])
+    assert added >= manifest["results"]  # archives of the same software all seed
+    assert len(xla_autotune.result_files(str(cache))) == added
+    assert xla_autotune.seed_from_shipped(str(cache), versions=manifest["software"]) == 0
