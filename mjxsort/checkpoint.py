@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 
 import jax
 import numpy as np
@@ -85,14 +86,28 @@ def save_state(run_dir: str, state, iteration: int):
   write_json(os.path.join(d, "meta.json"), {"iteration": int(iteration), "n_leaves": len(leaves)})
 
 
+def _read_npz(path: str, what: str) -> dict[str, np.ndarray]:
+  """All arrays of the .npz `path`, or a CheckpointError saying what is wrong with the file."""
+  if not zipfile.is_zipfile(path):  # np.load would try it as a pickle and say so
+    raise CheckpointError(f"{what} {path} is not an .npz archive (mjxsort writes one)")
+  try:
+    with np.load(path) as f:
+      return {k: f[k] for k in f.files}
+  except Exception as e:  # noqa: BLE001 - a truncated or damaged archive gets the same clear message
+    raise CheckpointError(f"{what} {path} is not readable: {e}") from None
+
+
 def load_state(run_dir: str, template):
   """Loads a TrainState saved by save_state into the structure of `template` (may be abstract)."""
   path = os.path.join(run_dir, "checkpoint", "state.npz")
   if not os.path.exists(path):
     raise CheckpointError(f"no checkpoint in {run_dir} (expected {path})")
   leaves, treedef = jax.tree.flatten(template)
-  with np.load(path) as f:
-    stored = [f[f"leaf_{i:05d}"] for i in range(len(f.files))]
+  arrays = _read_npz(path, "checkpoint")
+  try:
+    stored = [arrays[f"leaf_{i:05d}"] for i in range(len(arrays))]
+  except KeyError as e:
+    raise CheckpointError(f"checkpoint {path} lacks array {e}: not written by save_state") from None
   if len(stored) != len(leaves):
     raise CheckpointError(f"checkpoint {path} has {len(stored)} arrays, this configuration needs "
                           f"{len(leaves)}: it was made with a different configuration")
@@ -119,11 +134,7 @@ def load_policy(path: str, q_template, mask_template):
   first mismatch (a different resolution, rotation count or architecture)."""
   if not os.path.exists(path):
     raise CheckpointError(f"policy file {path} does not exist")
-  try:
-    with np.load(path) as f:
-      stored = {k: f[k] for k in f.files}
-  except Exception as e:  # noqa: BLE001 - any unreadable file gets the same clear message
-    raise CheckpointError(f"policy file {path} is not readable: {e}") from None
+  stored = _read_npz(path, "policy file")
   out = []
   for prefix, template in (("q", q_template), ("mask", mask_template)):
     flat = traverse_util.flatten_dict(template)

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -165,6 +166,9 @@ def test_policy_file_roundtrip_and_mismatch_errors(tmp_path):
     checkpoint.load_policy(path, shapes.q_params, shapes.mask_params)
   with pytest.raises(checkpoint.CheckpointError, match="does not exist"):
     checkpoint.load_policy(str(tmp_path / "nope.npz"), shapes.q_params, shapes.mask_params)
+  (tmp_path / "text.npz").write_text("not a policy")
+  with pytest.raises(checkpoint.CheckpointError, match=r"text\.npz is not an \.npz archive"):
+    checkpoint.load_policy(str(tmp_path / "text.npz"), shapes.q_params, shapes.mask_params)
 
 
 @pytest.mark.parametrize("args, message", [
@@ -397,3 +401,18 @@ def test_acting_padded_to_the_batch_acts_alike_with_the_update_shapes(monkeypatc
   assert chunk[True] == update
   assert chunk[False] > update  # acting's own shapes at n_envs = 2
 
+
+
+def test_a_damaged_checkpoint_is_a_clear_error_naming_the_file(tmp_path):
+  template = {"a": jax.ShapeDtypeStruct((2, 3), jnp.float32), "b": jax.ShapeDtypeStruct((), jnp.int32)}
+  checkpoint.save_state(str(tmp_path), {"a": jnp.ones((2, 3)), "b": jnp.int32(7)}, 5)
+  state_file = tmp_path / "checkpoint" / "state.npz"
+  restored = checkpoint.load_state(str(tmp_path), template)
+  assert restored["a"].shape == (2, 3) and int(restored["b"]) == 7
+  whole = state_file.read_bytes()
+  state_file.write_bytes(whole[: len(whole) // 2])  # a copy cut off half-way
+  with pytest.raises(checkpoint.CheckpointError, match=r"checkpoint .*state\.npz is not an \.npz archive"):
+    checkpoint.load_state(str(tmp_path), template)
+  np.savez(state_file, other=np.zeros(3))  # an .npz of something else
+  with pytest.raises(checkpoint.CheckpointError, match="lacks array 'leaf_00000'"):
+    checkpoint.load_state(str(tmp_path), template)
