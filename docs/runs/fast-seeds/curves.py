@@ -15,7 +15,8 @@ protocol = {
         6000: f"{seventh}/snapshot6000-eval-sgd3e-4-cpu", 6600: f"{seventh}/it6600/eval-sgd3e-4"},
     "seed 0, one command (H100)": {2000: "fast-seed0-onecmd-h100/snapshot2000-eval-sgd3e-4",
                                    4200: "fast-seed0-onecmd-h100/eval-sgd3e-4"},
-    "seed 2, one command (H100)": {3600: "fast-seed2-onecmd-h100/eval-sgd3e-4"},
+    "seed 2, one command (H100)": {2000: "fast-seed2-onecmd-h100/snapshot2000-eval-sgd3e-4-cpu",
+                                   3600: "fast-seed2-onecmd-h100/eval-sgd3e-4"},
 }
 
 
