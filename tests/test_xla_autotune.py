@@ -156,3 +156,25 @@ def test_the_shipped_archives_seed_a_fresh_cache_for_their_own_software_only(tmp
     assert added >= manifest["results"]  # archives of the same software all seed
     assert len(xla_autotune.result_files(str(cache))) == added
     assert xla_autotune.seed_from_shipped(str(cache), versions=manifest["software"]) == 0
+
+
+def test_the_pack_script_counts_and_packs_the_fingerprint_layout(tmp_path, monkeypatch, capsys):
+  """bench/xla_autotune_pack.py, as PACK_AUTOTUNE=1 runs it after a GPU training run."""
+  import os
+  import sys
+  sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "bench"))
+  import xla_autotune_pack
+  folder = tmp_path / "cache" / "xla_gpu_per_fusion_autotune_cache_dir" / "699b92c0fb30cb16"
+  folder.mkdir(parents=True)
+  for key in ("a", "b", "c"):
+    (folder / f"{key}.pb").write_bytes(b"123")
+  (tmp_path / "cache" / "jit_run_chunk-0123-cache").write_bytes(b"executable")
+  monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "cache"))
+  assert xla_autotune_pack.main(["count"]) == 0
+  row = json.loads(capsys.readouterr().out)
+  assert (row["autotune_results"], row["autotune_bytes"]) == (3, 9)
+  assert xla_autotune_pack.main(["pack", str(tmp_path / "out.tar.gz")]) == 0
+  assert json.loads(capsys.readouterr().out)["packed"] == 3
+  assert xla_autotune_pack.main(["drop-executables"]) == 0
+  assert json.loads(capsys.readouterr().out)["dropped_files"] == 1
+  assert len(xla_autotune.result_files(str(tmp_path / "cache"))) == 3  # the results stay
