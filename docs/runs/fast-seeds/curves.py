@@ -8,11 +8,10 @@ from mjxsort import compare, plots
 
 sixth_script = runpy.run_path("fast-u2-h200/curves.py")  # its protocol figure
 seventh = "fast-u2-t120-h200"
+seventh_protocol = runpy.run_path(f"{seventh}/curves.py")["protocol"]  # its evaluations by iteration
 protocol = {
-    "seed 0, seventh run (two commands, H200)": {
-        2000: f"{seventh}/it2000/eval-sgd3e-4", 3000: f"{seventh}/snapshot3000-eval-sgd3e-4-cpu",
-        4000: f"{seventh}/snapshot4000-eval-sgd3e-4", 5000: f"{seventh}/snapshot5000-eval-sgd3e-4-cpu",
-        6000: f"{seventh}/snapshot6000-eval-sgd3e-4-cpu", 6600: f"{seventh}/it6600/eval-sgd3e-4"},
+    "seed 0, seventh run (two commands, H200)":
+        seventh_protocol["target every 120 iterations = 240 updates (this run)"],
     "seed 0, one command (H100)": {2000: "fast-seed0-onecmd-h100/snapshot2000-eval-sgd3e-4",
                                    4200: "fast-seed0-onecmd-h100/eval-sgd3e-4"},
     "seed 2, one command (H100)": {2000: "fast-seed2-onecmd-h100/snapshot2000-eval-sgd3e-4-cpu",
