@@ -61,8 +61,11 @@ def software_versions() -> dict[str, str]:
 
 
 def _manifest_of(tar: tarfile.TarFile, archive: pathlib.Path) -> dict:
+  # pack writes the manifest first, so an archive of other software is not decompressed further
+  member = tar.next()
   try:
-    member = tar.getmember(MANIFEST)
+    if member is None or member.name != MANIFEST:
+      member = tar.getmember(MANIFEST)
   except KeyError:
     raise ValueError(f"{archive}: no {MANIFEST} in the archive") from None
   return json.load(tar.extractfile(member))
