@@ -3,7 +3,7 @@ mask fwd on s', mask fwd+bwd on s) per batch size and dtype, and greedy acting f
 
   python bench/learner_speed.py [--batches 15,64,256] [--dtypes float32,bfloat16] [--act 1024]
       [--norm fused,flax] [--size 224] [--seeds 1,3] [--next-forward separate,joint] [--profile DIR]
-      [--profile-compile DIR]
+      [--profile-compile DIR] [--optimizer tree,flat]
 
 --seeds S vmaps the update over S independent learners (as `train.py --n-seeds S` does), each with
 its own batch: the figure is the time of all S updates together.
@@ -58,6 +58,7 @@ def main():
   p.add_argument("--norm", default="fused", help="fused (mjxsort's) and/or flax")
   p.add_argument("--seeds", default="1", help="learners vmapped side by side")
   p.add_argument("--next-forward", default="separate", help="separate and/or joint (AgentConfig.joint_next_forward)")
+  p.add_argument("--optimizer", default="tree", help="tree and/or flat (AgentConfig.flatten_optimizer)")
   p.add_argument("--profile", default="", metavar="DIR",
                  help="also trace 5 updates of the first configuration into DIR (jax.profiler, Perfetto "
                       "trace) and print where their device time goes (bench/profile_summary.py)")
@@ -67,10 +68,11 @@ def main():
   profiled = compile_profiled = False
   n = args.size
   forwards = args.next_forward.split(",")
-  for dtype, norm, forward in ((d, m, f) for m in args.norm.split(",") for d in args.dtypes.split(",")
-                               for f in forwards):
+  for dtype, norm, forward, optimizer in ((d, m, f, o) for m in args.norm.split(",") for d in args.dtypes.split(",")
+                                          for f in forwards for o in args.optimizer.split(",")):
     networks.Norm = FlaxNorm if norm == "flax" else FUSED_NORM
-    agent = Agent(AgentConfig(joint_next_forward=forward == "joint"), NetConfig(compute_dtype=dtype), 8)
+    agent = Agent(AgentConfig(joint_next_forward=forward == "joint", flatten_optimizer=optimizer == "flat"),
+                  NetConfig(compute_dtype=dtype), 8)
     for seeds, b in ((int(s), int(x)) for s in args.seeds.split(",") for x in args.batches.split(",")):
       stack = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (seeds,) + x.shape), tree)
       learner = jax.vmap(agent.init, (0, None))(jax.random.split(jax.random.PRNGKey(0), seeds), n)
@@ -96,7 +98,7 @@ def main():
         learner, info = update(learner, batch)
       jax.block_until_ready(info)
       per = (time.perf_counter() - t0) / reps
-      emit(bench="learner_update", dtype=dtype, norm=norm, next_forward=forward, seeds=seeds, batch=b, size=n,
+      emit(bench="learner_update", dtype=dtype, norm=norm, next_forward=forward, optimizer=optimizer, seeds=seeds, batch=b, size=n,
            update_ms=per * 1e3, updates_per_s=seeds / per, samples_per_s=seeds * b / per,
            compile_s=compile_s, compile_traced=traced)
       if args.profile and not profiled:

@@ -69,6 +69,11 @@ class AgentConfig:
   half without gradient) instead of a pass each. The same update up to float rounding, in fewer
   and larger kernels: faster where an update is bound by its kernel count (small maps), slower
   where it is bound by memory traffic (224 x 224), as the backward pass then runs over 2B."""
+  flatten_optimizer: bool = False
+  """Run both optimisers on one flat vector of all parameters (optax.flatten) instead of one small
+  computation per parameter array (362 per net): the same steps up to float rounding in the
+  global norm, in far fewer kernels where an update is bound by its kernel count (small maps).
+  The optimiser states of a checkpoint are then flat: resume with the same setting."""
 
   def __post_init__(self):
     if not 0.0 <= self.gamma < 1.0:
@@ -161,6 +166,8 @@ class Agent:
     self.mask_net = networks.make_mask_net(net, n_rotations)
     self.q_tx = q_optimizer(agent, agent.learning_rate)
     self.mask_tx = mask_optimizer(agent.mask_learning_rate)
+    if agent.flatten_optimizer:
+      self.q_tx, self.mask_tx = optax.flatten(self.q_tx), optax.flatten(self.mask_tx)
 
   def init(self, key, map_size: int) -> Learner:
     kq, km = jax.random.split(key)

@@ -323,3 +323,33 @@ def test_joint_next_forward_is_the_same_double_dqn_update():
     for u, v in zip(jax.tree.leaves(out.q_params), jax.tree.leaves(ref.q_params)):
       np.testing.assert_allclose(u, v, rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(head(out.mask_params), head(ref.mask_params), rtol=1e-4, atol=1e-6)
+
+
+def test_flatten_optimizer_takes_the_per_array_optimisers_steps():
+  """flatten_optimizer runs both optimisers on one vector of all parameters: two updates (so that
+  SGD's momentum and Adam's moments carry over) must move every Q-net parameter as optax's
+  per-array chain does, and the optimiser state must be that one vector."""
+  n, b = 32, 6
+  obs = jax.random.uniform(jax.random.PRNGKey(1), (b, n, n), maxval=0.04)
+  action = jnp.stack([jnp.arange(b) % 4, jnp.arange(b) * 3, 31 - jnp.arange(b)], axis=1)
+  batch = Batch(index=jnp.arange(b), obs=obs, next_obs=obs[::-1], action=action,
+                reward=jnp.linspace(-0.5, 2.0, b), terminal=jnp.arange(b) % 3 == 0,
+                changed=jnp.arange(b) % 2 == 0, label=jnp.zeros(b))
+  # a small clip, so that the global norm (over all arrays, or over the one vector) decides the step
+  tree, flat = (Agent(AgentConfig(grad_clip=0.05, learning_rate=0.5, flatten_optimizer=f), tiny_net_config(), 4) for f in (False, True))
+  start_tree, start_flat = tree.init(jax.random.PRNGKey(0), n), flat.init(jax.random.PRNGKey(0), n)
+  n_params = sum(x.size for x in jax.tree.leaves(start_flat.q_params))
+  assert n_params in [x.size for x in jax.tree.leaves(start_flat.q_opt)]
+  assert max(x.size for x in jax.tree.leaves(start_tree.q_opt)) < n_params
+
+  def two_updates(agent, learner):
+    learner, _ = agent.update(learner, batch)
+    return agent.update(learner, batch)[0]
+
+  a, c = jax.jit(lambda l: two_updates(tree, l))(start_tree), jax.jit(lambda l: two_updates(flat, l))(start_flat)
+  moved = [np.abs(u - v).max() for u, v in zip(jax.tree.leaves(a.q_params), jax.tree.leaves(start_tree.q_params))]
+  assert max(moved) > 1e-3
+  for u, v in zip(jax.tree.leaves(a.q_params), jax.tree.leaves(c.q_params)):
+    np.testing.assert_allclose(u, v, rtol=1e-4, atol=1e-6)
+  head = lambda p: p["params"]["head"]["kernel"]  # see the test above on the mask net's biases
+  np.testing.assert_allclose(head(a.mask_params), head(c.mask_params), rtol=1e-4, atol=1e-6)
