@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|m|l|x -> one JSONL file per bench (+ the heuristic's results)
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
 #   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
 #   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step
@@ -14,6 +14,9 @@
 #      reductions per activation instead of four; reverted for now: a `git archive` of that commit),
 #      each in its own process; then batch 128 (what a larger batch costs against more updates);
 #      NORM_TWO_TREE=DIR takes 9dab110's tree from DIR instead of `git archive`
+#   o: the `fast` update (batch 32) with optax's per-array optimisers (as it is) and with both
+#      optimisers on one flat parameter vector (AgentConfig.flatten_optimizer), each in its own
+#      process and profiled (device operations and busy time per update)
 #   k: the `fast` chunk's cold compile, traced (where the compiler's host time goes), as it is, with
 #      --pad-acting (acting with the update's convolution shapes), with that and
 #      --joint-next-forward, and with both under XLA's autotuning level 2 (timing on initialised
@@ -46,9 +49,9 @@
 # (mjxsort.cli.set_gpu_autotune_level; MJXSORT_GPU_AUTOTUNE_LEVEL=4 for XLA's own), but part k's
 # variants, which name their level.
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|m|l|x}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|k|m|l|x}
-case "$part" in a|b|c|p|q|t|n|k|m|l|x) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|k|m|l|x)" >&2; exit 2 ;; esac
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x}
+case "$part" in a|b|c|p|q|t|n|o|k|m|l|x) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|o|k|m|l|x)" >&2; exit 2 ;; esac
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -145,6 +148,13 @@ if [ "$part" = n ]; then
   run 200 learner_64_b32_norm_two env PYTHONPATH="$two:${PYTHONPATH:-}" python3 "$two/bench/learner_speed.py" \
     "${fast_update[@]}" --batches 32
   run 170 learner_64_b128 python3 bench/learner_speed.py "${fast_update[@]}" --batches 128
+  exit 0
+fi
+if [ "$part" = o ]; then
+  for v in tree flat; do
+    run 270 learner_64_b32_$v python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act "" \
+      --optimizer $v --profile /tmp/profile-learner-64-$v
+  done
   exit 0
 fi
 if [ "$part" = p ]; then

@@ -4,8 +4,12 @@ Compiles only; runs on any backend (the bytes depend on the backend's fusion dec
 do not).
 
   python bench/learner_cost.py [--batch 15] [--dtype bfloat16] [--size 224] [--seeds 1]
-      [--act SCENES] [--peak-tflops 989] [--peak-tbps 3.35]
+      [--act SCENES] [--peak-tflops 989] [--peak-tbps 3.35] [--flatten-optimizer]
       (H100 SXM: dense bf16 989 TFLOP/s, HBM3 3.35 TB/s)
+  `kernels` counts the compiled program's top-level operations that launch work (fusions,
+  convolutions, copies, ...; on this backend: a GPU fuses more, sideways too), the count an
+  update bound by its kernels' number is bound by; --flatten-optimizer with
+  AgentConfig.flatten_optimizer.
   --act SCENES: the acting program instead (Q + mask forward on every rotation, UCB, argmax), as
   bench/learner_speed.py times it.
   python bench/learner_cost.py --chunk PRESET [--pad-acting] [--joint-next-forward]: the distinct
@@ -81,13 +85,14 @@ def main():
   p.add_argument("--chunk", default="", metavar="PRESET", help="count the training chunk's convolutions")
   p.add_argument("--pad-acting", action="store_true", help="--chunk with pad_acting_to_batch")
   p.add_argument("--joint-next-forward", action="store_true", help="--chunk with joint_next_forward")
+  p.add_argument("--flatten-optimizer", action="store_true", help="AgentConfig.flatten_optimizer")
   args = p.parse_args()
   if args.chunk:
     return chunk_convolutions(args.chunk, args.pad_acting, args.joint_next_forward)
   if args.act and args.seeds > 1:
     p.error("--act measures one learner's acting program; leave --seeds at 1")
   b, n = args.batch, args.size
-  agent = Agent(AgentConfig(), NetConfig(compute_dtype=args.dtype), 8)
+  agent = Agent(AgentConfig(flatten_optimizer=args.flatten_optimizer), NetConfig(compute_dtype=args.dtype), 8)
   learner = jax.eval_shape(lambda: agent.init(jax.random.PRNGKey(0), n))
   f32 = lambda *s: jax.ShapeDtypeStruct(s, jnp.float32)
   batch = Batch(index=jax.ShapeDtypeStruct((b,), jnp.int32), obs=f32(b, n, n), next_obs=f32(b, n, n),
@@ -110,7 +115,9 @@ def main():
   if "stablehlo.while" in text:
     raise SystemExit("the program holds a loop: its static convolution count would undercount")
   n_convs, io_bytes = conv_io_bytes(text)
-  cost = program.compile().cost_analysis()
+  compiled = program.compile()
+  kernels = entry_kernels(compiled.as_text())
+  cost = compiled.cost_analysis()
   cost = cost[0] if isinstance(cost, (list, tuple)) else cost
   flops, moved = float(cost.get("flops", 0.0)), float(cost.get("bytes accessed", 0.0))
   emit(bench="act_cost" if args.act else "learner_cost", dtype=args.dtype, batch=args.act or b, size=n, seeds=args.seeds, backend=jax.default_backend(),
@@ -119,7 +126,26 @@ def main():
        memory_floor_ms=moved / (args.peak_tbps * 1e12) * 1e3,
        convolutions=n_convs, distinct_convolutions=distinct_convolutions(text), conv_io_gbytes=io_bytes / 1e9,
        conv_io_floor_ms=io_bytes / (args.peak_tbps * 1e12) * 1e3,
+       flatten_optimizer=args.flatten_optimizer, kernels=sum(kernels.values()),
+       kernels_by_op=dict(sorted(kernels.items(), key=lambda kv: -kv[1])),
        peaks=f"{args.peak_tflops} TFLOP/s, {args.peak_tbps} TB/s")
+
+
+_NO_KERNEL = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast"}
+_ENTRY_OP = re.compile(r"^\s*(?:ROOT )?\S+ = [^=]*? ([a-z][\w-]*)\(")
+
+
+def entry_kernels(hlo_text: str) -> dict[str, int]:
+  """Top-level operations of a compiled program's ENTRY computation that run as kernels, by
+  opcode (parameters, constants, tuples and bitcasts are not)."""
+  entry = hlo_text[hlo_text.index("\nENTRY"):]
+  entry = entry[:entry.index("\n}") if "\n}" in entry else len(entry)]
+  counts: dict[str, int] = {}
+  for line in entry.splitlines()[1:]:
+    m = _ENTRY_OP.match(line)
+    if m and m.group(1) not in _NO_KERNEL:
+      counts[m.group(1)] = counts.get(m.group(1), 0) + 1
+  return counts
 
 
 def chunk_convolutions(preset: str, pad_acting: bool, joint_next_forward: bool = False):

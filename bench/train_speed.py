@@ -63,6 +63,10 @@ def main():
     p.error(f"--barrier must be DIR:N, got {args.barrier!r}")
   if args.timed_chunks < 1:
     p.error(f"--timed-chunks must be at least 1, got {args.timed_chunks}")
+  if args.barrier and "XLA_PYTHON_CLIENT_MEM_FRACTION" not in os.environ:
+    # N processes on one GPU: each takes its share, not JAX's default 75 % each (read when JAX
+    # starts its backend, after this; without it the later processes abort out of memory)
+    os.environ["XLA_PYTHON_CLIENT_MEM_FRACTION"] = str(round(0.9 / int(barrier_n), 3))
   for n_envs in (int(x) for x in args.n_envs.split(",")):
     base = presets.get(args.preset)
     rows = base.env.ray_rows_per_chunk if n_envs <= 256 else 8

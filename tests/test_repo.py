@@ -84,3 +84,23 @@ def test_conv_io_bytes_counts_each_convolution_and_its_operands():
   a, b = jnp.ones((4, 3)), jnp.ones((3, 5))
   dots = jax.jit(lambda a, b: (a @ b, (2 * a) @ b, b.T @ a.T)).lower(a, b).as_text()
   assert dots.count("stablehlo.dot_general") == 3 and len(learner_cost.dot_signatures(dots)) == 2
+  # kernels of a compiled program, against an entry computation written by hand
+  hlo = """HloModule m
+
+%fused_computation (p: f32[4]) -> f32[4] {
+  %p = f32[4]{0} parameter(0)
+  ROOT %n = f32[4]{0} negate(f32[4]{0} %p)
+}
+
+ENTRY %main (a: f32[4], b: f32[4]) -> (f32[4], f32[4]) {
+  %a = f32[4]{0} parameter(0)
+  %b = f32[4]{0} parameter(1)
+  %c = f32[] constant(1)
+  %f1 = f32[4]{0} fusion(f32[4]{0} %a), kind=kLoop, calls=%fused_computation
+  %f2 = f32[4]{0} fusion(f32[4]{0} %b), kind=kLoop, calls=%fused_computation
+  %cp = f32[4]{0} copy(f32[4]{0} %f2)
+  %bc = f32[2,2]{1,0} bitcast(f32[4]{0} %cp)
+  ROOT %t = (f32[4]{0}, f32[4]{0}) tuple(f32[4]{0} %f1, f32[4]{0} %cp)
+}
+"""
+  assert learner_cost.entry_kernels(hlo) == {"fusion": 2, "copy": 1}

@@ -1,5 +1,5 @@
-"""curves.png: the `fast` preset's seeds each trained in one 9-minute command (seed 0 and 2 on an
-H100, seed 1 on an H200, 2026-12-22) against seed 0's seventh run (two commands, H200,
+"""curves.png: the `fast` preset's seeds each trained in one 9-minute command (seeds 0 and 2 on an
+H100, seed 1 on an H200 and again on another H100, 2026-12-22) against seed 0's seventh run (two commands, H200,
 2026-12-21), over iterations; protocol.png: their protocol completion (test step: plain SGD 3e-4)
 against iterations. Run in docs/runs: python fast-seeds/curves.py"""
 import runpy
@@ -16,13 +16,15 @@ protocol = {
                                    4200: "fast-seed0-onecmd-h100/eval-sgd3e-4"},
     "seed 2, one command (H100)": {2000: "fast-seed2-onecmd-h100/snapshot2000-eval-sgd3e-4-cpu",
                                    3600: "fast-seed2-onecmd-h100/eval-sgd3e-4"},
+    "seed 1, one command (H100)": {2000: "fast-seed1-onecmd-h100/snapshot2000-eval-sgd3e-4-cpu",
+                                   2700: "fast-seed1-onecmd-h100/eval-sgd3e-4"},
 }
 
 
 if __name__ == "__main__":
   one_command = [*compare.load_seeds("fast-seed0-onecmd-h100"), *compare.load_seeds("fast-seed1-h200"),
-                 *compare.load_seeds("fast-seed2-onecmd-h100")]
-  groups = {"seeds 0-2, one 9-minute command each": one_command,
+                 *compare.load_seeds("fast-seed1-onecmd-h100"), *compare.load_seeds("fast-seed2-onecmd-h100")]
+  groups = {"seeds 0, 1 (H200), 1 (H100), 2: one 9-minute command each": one_command,
             "seed 0, seventh run (two commands)": compare.load_seeds(f"{seventh}/it6600")}
   plots.save_run_comparison("fast-seeds/curves.png", groups,
                             keys=("objects_sorted", "completion_rate", "change_rate", "mean_q"),
