@@ -73,7 +73,7 @@ class AgentConfig:
   """Run both optimisers on one flat vector of all parameters (optax.flatten) instead of one small
   computation per parameter array (362 per net): the same steps up to float rounding in the
   global norm, in far fewer kernels where an update is bound by its kernel count (small maps).
-  The optimiser states of a checkpoint are then flat: resume with the same setting."""
+  A checkpoint's optimiser states are then flat (--resume keeps the run's own setting)."""
 
   def __post_init__(self):
     if not 0.0 <= self.gamma < 1.0:

@@ -23,8 +23,10 @@ protocol = {
 
 if __name__ == "__main__":
   one_command = [*compare.load_seeds("fast-seed0-onecmd-h100"), *compare.load_seeds("fast-seed1-h200"),
-                 *compare.load_seeds("fast-seed1-onecmd-h100"), *compare.load_seeds("fast-seed2-onecmd-h100")]
-  groups = {"seeds 0, 1 (H200), 1 (H100), 2: one 9-minute command each": one_command,
+                 *compare.load_seeds("fast-seed2-onecmd-h100")]
+  # seed 1's H100 run apart: a group's curve ends with its shortest run (2,700 iterations)
+  groups = {"seeds 0, 1 (H200), 2: one 9-minute command each": one_command,
+            "seed 1, one command on another H100": compare.load_seeds("fast-seed1-onecmd-h100"),
             "seed 0, seventh run (two commands)": compare.load_seeds(f"{seventh}/it6600")}
   plots.save_run_comparison("fast-seeds/curves.png", groups,
                             keys=("objects_sorted", "completion_rate", "change_rate", "mean_q"),
