@@ -60,12 +60,11 @@ run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, 
   timeout "$limit" "$@" 2>>"$out/stderr.log" | tee "$out/$name.jsonl"
 }
 side_by_side() {  # side_by_side BARRIER N NAME XLA_FLAGS train_speed.py-args...: one of N processes that
-  # compile with no compilation cache, each with its share of the card (JAX takes 75 % by default),
-  # and are then timed one at a time (train_speed.py --barrier); one that fails counts as compiled,
-  # so that the others do not wait for it
+  # compile with no compilation cache, each with its share of the card (train_speed.py --barrier
+  # sets it: JAX takes 75 % by default), and are then timed one at a time; one that fails counts as
+  # compiled, so that the others do not wait for it
   local barrier=$1 n=$2 name=$3 xla=$4; shift 4
-  (set -o pipefail; run 540 "$name" env -u JAX_COMPILATION_CACHE_DIR XLA_FLAGS="$xla" \
-     XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $n, 3))") python3 bench/train_speed.py \
+  (set -o pipefail; run 540 "$name" env -u JAX_COMPILATION_CACHE_DIR XLA_FLAGS="$xla" python3 bench/train_speed.py \
      "$@" --barrier "$barrier:$n" || touch "$barrier/compiled.failed-$name") &
 }
 heuristic() {

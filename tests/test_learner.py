@@ -336,7 +336,8 @@ def test_flatten_optimizer_takes_the_per_array_optimisers_steps():
                 reward=jnp.linspace(-0.5, 2.0, b), terminal=jnp.arange(b) % 3 == 0,
                 changed=jnp.arange(b) % 2 == 0, label=jnp.zeros(b))
   # a small clip, so that the global norm (over all arrays, or over the one vector) decides the step
-  tree, flat = (Agent(AgentConfig(grad_clip=0.05, learning_rate=0.5, flatten_optimizer=f), tiny_net_config(), 4) for f in (False, True))
+  tree, flat = (Agent(AgentConfig(grad_clip=0.05, learning_rate=0.5, flatten_optimizer=f), tiny_net_config(), 4)
+                for f in (False, True))
   start_tree, start_flat = tree.init(jax.random.PRNGKey(0), n), flat.init(jax.random.PRNGKey(0), n)
   n_params = sum(x.size for x in jax.tree.leaves(start_flat.q_params))
   assert n_params in [x.size for x in jax.tree.leaves(start_flat.q_opt)]
@@ -346,7 +347,8 @@ def test_flatten_optimizer_takes_the_per_array_optimisers_steps():
     learner, _ = agent.update(learner, batch)
     return agent.update(learner, batch)[0]
 
-  a, c = jax.jit(lambda l: two_updates(tree, l))(start_tree), jax.jit(lambda l: two_updates(flat, l))(start_flat)
+  a = jax.jit(lambda l: two_updates(tree, l))(start_tree)
+  c = jax.jit(lambda l: two_updates(flat, l))(start_flat)
   moved = [np.abs(u - v).max() for u, v in zip(jax.tree.leaves(a.q_params), jax.tree.leaves(start_tree.q_params))]
   assert max(moved) > 1e-3
   for u, v in zip(jax.tree.leaves(a.q_params), jax.tree.leaves(c.q_params)):

@@ -1,6 +1,6 @@
 """curves.png: the `fast` preset's seeds each trained in one 9-minute command (seeds 0 and 2 on an
-H100, seed 1 on an H200 and again on another H100, 2026-12-22) against seed 0's seventh run (two commands, H200,
-2026-12-21), over iterations; protocol.png: their protocol completion (test step: plain SGD 3e-4)
+H100, seed 1 on an H200 and again on another H100, 2026-12-22) against seed 0's seventh run (two
+commands, H200, 2026-12-21), over iterations; protocol.png: their protocol completion (test step: plain SGD 3e-4)
 against iterations. Run in docs/runs: python fast-seeds/curves.py"""
 import runpy
 
