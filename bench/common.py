@@ -10,7 +10,7 @@ import jax
 from mjxsort import cli
 from mjxsort.machine import device_name
 
-cli.set_gpu_autotune_level()  # the CLIs' XLA setting (before JAX starts its backend); rows say so
+cli.set_gpu_compiler_flags()  # the CLIs' XLA settings (before JAX starts its backend); rows say so
 
 
 def git_commit() -> str:

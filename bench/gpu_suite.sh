@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x -> one JSONL file per bench (+ the heuristic's results)
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
 #   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
 #   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step
@@ -40,6 +40,11 @@
 #      kernel cache of the first kept too (JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=all, which also
 #      compiles LLVM modules in parallel: all three compile that way); packs the results as
 #      OUT_DIR/autotune.tar.gz and reports the kernel cache's size (bench/xla_autotune_pack.py)
+#   g: `train.py --preset fast` as a user runs it (the compilation cache empty but for the shipped
+#      autotuning results, a fresh one per process, one process after the other, 200 iterations):
+#      with XLA's parallel code generation (mjxsort.cli.set_gpu_parallel_codegen, the CLIs'
+#      default), without it, and with it and the flat optimiser (--flatten-optimizer); compile_s
+#      and each 100-iteration chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its metrics.jsonl)
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
 #      solver's loops masked, no control flow: EnvConfig.solver_without_control_flow), then batch 1
 #      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
@@ -49,9 +54,9 @@
 # (mjxsort.cli.set_gpu_autotune_level; MJXSORT_GPU_AUTOTUNE_LEVEL=4 for XLA's own), but part k's
 # variants, which name their level.
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x}
-case "$part" in a|b|c|p|q|t|n|o|k|m|l|x) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|o|k|m|l|x)" >&2; exit 2 ;; esac
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g}
+case "$part" in a|b|c|p|q|t|n|o|k|m|l|x|g) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|o|k|m|l|x|g)" >&2; exit 2 ;; esac
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -117,6 +122,20 @@ if [ "$part" = x ]; then
   mv /tmp/kernel-cache-kept "$c/xla_gpu_kernel_cache_file" 2>/dev/null
   run 150 train_fast_autotune_and_kernel_cache python3 bench/train_speed.py "${fast[@]}"
   run 30 autotune_pack python3 bench/xla_autotune_pack.py pack "$out/autotune.tar.gz"
+  exit 0
+fi
+if [ "$part" = g ]; then
+  # the parallel variant first: a fresh machine's first compile also warms the host's file caches
+  for v in parallel serial parallel_flat; do
+    flags=(); xla=${XLA_FLAGS:-}
+    [ $v = serial ] && xla="$xla --xla_gpu_enable_llvm_module_compilation_parallelism=false"
+    [ $v = parallel_flat ] && flags=(--flatten-optimizer)
+    rm -rf "/tmp/cache-$v" "/tmp/run-$v"
+    echo "== train_$v" >&2
+    JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" timeout 270 python3 train.py --quiet \
+      --preset fast --gamma 0.99 --iterations 200 --out-dir "/tmp/run-$v" "${flags[@]}" 2>>"$out/stderr.log"
+    cp "/tmp/run-$v/metrics.jsonl" "$out/train_$v.jsonl" 2>/dev/null
+  done
   exit 0
 fi
 if [ "$part" = l ]; then

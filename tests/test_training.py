@@ -348,6 +348,28 @@ def test_gpu_autotune_level_added_unless_named():
     cli.set_gpu_autotune_level({"MJXSORT_GPU_AUTOTUNE_LEVEL": "high"})
 
 
+def test_gpu_parallel_codegen_added_unless_named():
+  from mjxsort import cli
+  env = {}
+  assert cli.set_gpu_parallel_codegen(env, cores=16) == (
+      "--xla_gpu_enable_llvm_module_compilation_parallelism=true"
+      " --xla_gpu_force_compilation_parallelism=16") == env["XLA_FLAGS"]
+  # the user's own settings win, each on its own
+  env = {"XLA_FLAGS": "--xla_gpu_enable_llvm_module_compilation_parallelism=false"}
+  assert cli.set_gpu_parallel_codegen(env, cores=4) == (
+      "--xla_gpu_enable_llvm_module_compilation_parallelism=false"
+      " --xla_gpu_force_compilation_parallelism=4")
+  env = {"XLA_FLAGS": "--xla_gpu_force_compilation_parallelism=2"}
+  assert cli.set_gpu_parallel_codegen(env, cores=16) == (
+      "--xla_gpu_force_compilation_parallelism=2"
+      " --xla_gpu_enable_llvm_module_compilation_parallelism=true")
+  env = {"XLA_FLAGS": "--xla_dump_to=/tmp/d"}
+  assert cli.set_gpu_compiler_flags(env).split() == [
+      "--xla_dump_to=/tmp/d", "--xla_gpu_autotune_level=2",
+      "--xla_gpu_enable_llvm_module_compilation_parallelism=true",
+      f"--xla_gpu_force_compilation_parallelism={os.cpu_count()}"]
+
+
 def test_bad_autotune_level_is_a_clear_error_from_both_clis(monkeypatch, capsys):
   from mjxsort import evaluate_cli, train_cli
   monkeypatch.setenv("MJXSORT_GPU_AUTOTUNE_LEVEL", "high")
