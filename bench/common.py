@@ -1,5 +1,6 @@
 """Shared helpers for the bench scripts: device name, timing, JSON lines."""
 
+import functools
 import json
 import os
 import subprocess
@@ -10,14 +11,20 @@ import jax
 from mjxsort import cli
 from mjxsort.machine import device_name
 
-cli.set_gpu_compiler_flags()  # the CLIs' XLA settings (before JAX starts its backend); rows say so
+cli.set_gpu_autotune_level()  # the CLIs' XLA setting (before JAX starts its backend); rows say so
 
 
+@functools.lru_cache(maxsize=1)
 def git_commit() -> str:
+  """HEAD's short hash, with "+changes" where tracked files differ from it (a copy of a working
+  tree whose own history is older than the code it holds reads as that older commit otherwise)."""
   try:
-    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                             capture_output=True, text=True).stdout.strip()
   except OSError:
     return "unknown"
+  return f"{head}+changes" if head and changed else head or "unknown"
 
 
 def timed(fn, *args, repeats=5):

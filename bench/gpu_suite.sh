@@ -40,11 +40,14 @@
 #      kernel cache of the first kept too (JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES=all, which also
 #      compiles LLVM modules in parallel: all three compile that way); packs the results as
 #      OUT_DIR/autotune.tar.gz and reports the kernel cache's size (bench/xla_autotune_pack.py)
-#   g: `train.py --preset fast` as a user runs it (the compilation cache empty but for the shipped
-#      autotuning results, a fresh one per process, one process after the other, 200 iterations):
-#      with XLA's parallel code generation (mjxsort.cli.set_gpu_parallel_codegen, the CLIs'
-#      default), without it, and with it and the flat optimiser (--flatten-optimizer); compile_s
-#      and each 100-iteration chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its metrics.jsonl)
+#   g: `train.py --preset fast` as a user runs it (a fresh compilation cache per process holding
+#      only the shipped autotuning results, one process after the other, 200 iterations): as it
+#      is (on a GPU both optimisers on one flat vector, AgentConfig.flatten_optimizer's default),
+#      per array (--no-flatten-optimizer), and as it is with XLA's code generation on one thread
+#      per core (--xla_gpu_force_compilation_parallelism); compile_s and each 100-iteration
+#      chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its metrics.jsonl). Each may take ~250 s
+#      where no autotuning results are shipped for the card: give the part two commands there
+#      (VARIANTS="as_is tree", then VARIANTS=force_parallelism)
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
 #      solver's loops masked, no control flow: EnvConfig.solver_without_control_flow), then batch 1
 #      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
@@ -125,14 +128,13 @@ if [ "$part" = x ]; then
   exit 0
 fi
 if [ "$part" = g ]; then
-  # the parallel variant first: a fresh machine's first compile also warms the host's file caches
-  for v in parallel serial parallel_flat; do
+  for v in ${VARIANTS:-as_is tree force_parallelism}; do
     flags=(); xla=${XLA_FLAGS:-}
-    [ $v = serial ] && xla="$xla --xla_gpu_enable_llvm_module_compilation_parallelism=false"
-    [ $v = parallel_flat ] && flags=(--flatten-optimizer)
+    [ $v = tree ] && flags=(--no-flatten-optimizer)
+    [ $v = force_parallelism ] && xla="$xla --xla_gpu_force_compilation_parallelism=$(nproc)"
     rm -rf "/tmp/cache-$v" "/tmp/run-$v"
     echo "== train_$v" >&2
-    JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" timeout 270 python3 train.py --quiet \
+    env JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" timeout 290 python3 train.py --quiet \
       --preset fast --gamma 0.99 --iterations 200 --out-dir "/tmp/run-$v" "${flags[@]}" 2>>"$out/stderr.log"
     cp "/tmp/run-$v/metrics.jsonl" "$out/train_$v.jsonl" 2>/dev/null
   done

@@ -3,7 +3,7 @@ and with --breakdown the time of each part of an iteration measured on its own.
 
   python bench/train_speed.py [--n-envs 1,16,64] [--updates 1] [--chunk 50] [--dtype float32] [--breakdown]
                               [--preset thesis|fast|tiny] [--profile DIR] [--pad-acting]
-                              [--joint-next-forward] [--flatten-optimizer] [--batch-size B]
+                              [--joint-next-forward] [--optimizer auto|tree|flat] [--batch-size B]
                               [--profile-compile DIR] [--barrier DIR:N]
   (--pad-acting: TrainConfig.pad_acting_to_batch; --joint-next-forward: AgentConfig's; compare
   compile_s in separate processes, since XLA keeps the autotuning results of one compilation for
@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 import profile_summary  # noqa: E402
 from common import emit, timed  # noqa: E402
-from mjxsort import exploration, presets, replay as rp  # noqa: E402
+from mjxsort import dqn, exploration, presets, replay as rp  # noqa: E402
 from mjxsort.env import heightmap as hm  # noqa: E402
 from mjxsort.env.wrappers import make_reset_pool  # noqa: E402
 from mjxsort.training import PROFILE_SCOPES, make_train  # noqa: E402
@@ -50,7 +50,8 @@ def main():
                       "per named scope of the training step (act, env_step/physics, update, ...) and per kernel")
   p.add_argument("--profile-iterations", type=int, default=2, help="iterations traced by --profile")
   p.add_argument("--joint-next-forward", action="store_true", help="AgentConfig.joint_next_forward")
-  p.add_argument("--flatten-optimizer", action="store_true", help="AgentConfig.flatten_optimizer")
+  p.add_argument("--optimizer", choices=("auto", "tree", "flat"), default="auto",
+                 help="AgentConfig.flatten_optimizer: auto (None, by backend, as train.py), tree, flat")
   p.add_argument("--batch-size", type=int, default=0, help="ReplayConfig.batch_size (0: the preset's)")
   p.add_argument("--profile-compile", default="", metavar="DIR",
                  help="trace each compilation into DIR/envsN and print the compiler's host time per event")
@@ -73,7 +74,8 @@ def main():
     config = presets.with_overrides(base, dict(
         env=dict(ray_rows_per_chunk=rows), net=dict(compute_dtype=args.dtype),
         explore=dict(learning_starts=0),
-        agent=dict(joint_next_forward=args.joint_next_forward, flatten_optimizer=args.flatten_optimizer),
+        agent=dict(joint_next_forward=args.joint_next_forward,
+                   flatten_optimizer={"auto": None, "tree": False, "flat": True}[args.optimizer]),
         replay=dict(batch_size=args.batch_size or base.replay.batch_size),
         train=dict(n_envs=n_envs, updates_per_iteration=args.updates, chunk_iterations=args.chunk,
                    reset_pool_size=max(64, n_envs), pad_acting_to_batch=args.pad_acting)))
@@ -107,7 +109,7 @@ def main():
     per_it = min(chunk_s) / args.chunk
     emit(bench="train_speed", n_envs=n_envs, updates_per_iteration=args.updates, dtype=args.dtype,
          preset=args.preset, pad_acting_to_batch=args.pad_acting, joint_next_forward=args.joint_next_forward,
-         flatten_optimizer=args.flatten_optimizer, batch_size=config.replay.batch_size,
+         flatten_optimizer=dqn.flatten_optimizer_for(config.agent, jax.default_backend()), batch_size=config.replay.batch_size,
          iteration_ms=per_it * 1e3, pushes_per_s=n_envs / per_it, updates_per_s=args.updates / per_it,
          compile_s=compile_s, lower_s=lower_s, compile_traced=bool(compile_dir), side_by_side=int(barrier_n or 1),
          chunk_ms_per_iteration=[round(c / args.chunk * 1e3, 2) for c in chunk_s],

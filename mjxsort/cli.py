@@ -22,11 +22,10 @@ def compilation_cache_dir() -> str:
 
 
 def prepare_compiler() -> str | None:
-  """The CLIs' compiler set-up, before JAX starts its backend: XLA's GPU autotuning level and
-  parallel code generation, then the compilation cache. Returns an error message for bad
-  settings, else None."""
+  """The CLIs' compiler set-up, before JAX starts its backend: XLA's GPU autotuning level, then
+  the compilation cache. Returns an error message for bad settings, else None."""
   try:
-    set_gpu_compiler_flags()
+    set_gpu_autotune_level()
   except ValueError as e:
     return str(e)
   enable_compilation_cache()
@@ -75,30 +74,6 @@ def set_gpu_autotune_level(environ=os.environ) -> str:
     flags = f"{flags} --xla_gpu_autotune_level={level}".strip()
     environ["XLA_FLAGS"] = flags
   return flags
-
-
-def set_gpu_parallel_codegen(environ=os.environ, cores: int | None = None) -> str:
-  """Adds --xla_gpu_enable_llvm_module_compilation_parallelism=true and
-  --xla_gpu_force_compilation_parallelism=<cores> to XLA_FLAGS unless they name them already:
-  XLA then splits a program's kernels into that many LLVM modules and generates and assembles
-  their code on as many threads, where by default it does so on one (the flag's own help; a
-  parallelism of 0 would take the client's thread pool, if it passes one, else 1). That serial
-  code generation is what is left of a compile once the autotuning results are on disk. GPU-only
-  options (XLA's CPU backend ignores them). Must run before JAX starts its backend. Returns
-  XLA_FLAGS."""
-  flags = environ.get("XLA_FLAGS", "")
-  if "xla_gpu_enable_llvm_module_compilation_parallelism" not in flags:
-    flags = f"{flags} --xla_gpu_enable_llvm_module_compilation_parallelism=true".strip()
-  if "xla_gpu_force_compilation_parallelism" not in flags:
-    flags = f"{flags} --xla_gpu_force_compilation_parallelism={cores or os.cpu_count() or 1}"
-  environ["XLA_FLAGS"] = flags
-  return flags
-
-
-def set_gpu_compiler_flags(environ=os.environ) -> str:
-  """The CLIs' and benches' XLA flags for a GPU: the autotuning level, parallel code generation."""
-  set_gpu_autotune_level(environ)
-  return set_gpu_parallel_codegen(environ)
 
 
 def field_docs(cls) -> dict[str, str]:

@@ -69,12 +69,14 @@ class AgentConfig:
   half without gradient) instead of a pass each. The same update up to float rounding, in fewer
   and larger kernels: faster where an update is bound by its kernel count (small maps), slower
   where it is bound by memory traffic (224 x 224), as the backward pass then runs over 2B."""
-  flatten_optimizer: bool = False
+  flatten_optimizer: bool | None = None
   """Run both optimisers on one flat vector of all parameters (optax.flatten) instead of one small
   computation per parameter array (362 per net): the same steps up to float rounding in the
-  global norm, in far fewer kernels where an update is bound by its kernel count (small maps).
-  A checkpoint's optimiser states are then flat (--resume keeps the run's own setting)."""
-
+  global norm, in fewer kernels. None: on a GPU yes (the `fast` update at batch 32: 35.9 against
+  52.8 ms and a 103- against 129-s compile on an H200), elsewhere no (on a CPU the tiny
+  iteration is 5 % slower flat). train.py writes the value it used into config.json, since a
+  checkpoint's optimiser states are flat or per array; --resume keeps it, and a run from
+  before the option resumes per array."""
   def __post_init__(self):
     if not 0.0 <= self.gamma < 1.0:
       raise ValueError(f"AgentConfig.gamma must be in [0, 1), got {self.gamma}")
@@ -88,6 +90,9 @@ class AgentConfig:
       raise ValueError(f"AgentConfig.loss must be huber or mse, got {self.loss!r}")
     if self.update_splits < 1:
       raise ValueError(f"AgentConfig.update_splits must be >= 1, got {self.update_splits}")
+    if not (self.flatten_optimizer is None or isinstance(self.flatten_optimizer, bool)):
+      raise ValueError("AgentConfig.flatten_optimizer must be True, False or None (by backend), "
+                       f"got {self.flatten_optimizer!r}")
 
 
 @struct.dataclass
@@ -155,6 +160,16 @@ def mask_optimizer(learning_rate: float) -> optax.GradientTransformation:
   return optax.adam(learning_rate)
 
 
+def flatten_optimizer_for(agent: AgentConfig, backend: str) -> bool:
+  """AgentConfig.flatten_optimizer as used on `backend` (jax.default_backend()): None is a GPU's."""
+  return agent.flatten_optimizer if agent.flatten_optimizer is not None else backend == "gpu"
+
+
+def resolved_for_backend(agent: AgentConfig, backend: str) -> AgentConfig:
+  """The config with flatten_optimizer decided for `backend` where it is None."""
+  return dataclasses.replace(agent, flatten_optimizer=flatten_optimizer_for(agent, backend))
+
+
 class Agent:
   """The Q-net and mask net with their optimisers; all methods are pure and jittable."""
 
@@ -166,7 +181,7 @@ class Agent:
     self.mask_net = networks.make_mask_net(net, n_rotations)
     self.q_tx = q_optimizer(agent, agent.learning_rate)
     self.mask_tx = mask_optimizer(agent.mask_learning_rate)
-    if agent.flatten_optimizer:
+    if flatten_optimizer_for(agent, jax.default_backend()):
       self.q_tx, self.mask_tx = optax.flatten(self.q_tx), optax.flatten(self.mask_tx)
 
   def init(self, key, map_size: int) -> Learner:

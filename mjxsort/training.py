@@ -118,7 +118,8 @@ class RunConfig:
         out[k] = tuple(v) if isinstance(default, tuple) else v
       return cls(**out)
     return RunConfig(env=build(EnvConfig, d.get("env", {})), net=build(NetConfig, d.get("net", {})),
-                     agent=build(AgentConfig, d.get("agent", {})),
+                     # runs from before flatten_optimizer existed trained per array
+                     agent=build(AgentConfig, {"flatten_optimizer": False, **d.get("agent", {})}),
                      replay=build(ReplayConfig, d.get("replay", {})),
                      explore=build(ExploreConfig, d.get("explore", {})),
                      train=build(TrainConfig, d.get("train", {})))

@@ -447,6 +447,11 @@ def test_a_config_field_of_the_wrong_type_is_named_in_the_error(tmp_path):
   for setting in (None, True, False):  # bool | None: null is the backend's default
     env = RunConfig.from_dict({"env": {"solver_without_control_flow": setting}}).env
     assert env.solver_without_control_flow is setting
+  for setting in (None, True, False):
+    assert RunConfig.from_dict({"agent": {"flatten_optimizer": setting}}).agent.flatten_optimizer is setting
+  # a run from before the option trained (and resumes) with per-array optimiser states
+  assert RunConfig.from_dict({"agent": {"gamma": 0.5}}).agent.flatten_optimizer is False
+  assert RunConfig.from_dict({}).agent.flatten_optimizer is False
 
 
 def test_a_malformed_run_config_is_named_in_the_error(tmp_path):

@@ -325,6 +325,16 @@ def test_joint_next_forward_is_the_same_double_dqn_update():
     np.testing.assert_allclose(head(out.mask_params), head(ref.mask_params), rtol=1e-4, atol=1e-6)
 
 
+def test_flatten_optimizer_defaults_to_flat_on_a_gpu_only():
+  from mjxsort.dqn import flatten_optimizer_for, resolved_for_backend
+  assert flatten_optimizer_for(AgentConfig(), "gpu") and not flatten_optimizer_for(AgentConfig(), "cpu")
+  for setting in (True, False):  # a setting of the user's wins on either
+    assert all(flatten_optimizer_for(AgentConfig(flatten_optimizer=setting), b) is setting for b in ("gpu", "cpu"))
+  assert resolved_for_backend(AgentConfig(gamma=0.5), "gpu") == AgentConfig(gamma=0.5, flatten_optimizer=True)
+  with pytest.raises(ValueError, match="AgentConfig.flatten_optimizer must be True, False or None"):
+    AgentConfig(flatten_optimizer="yes")
+
+
 def test_flatten_optimizer_takes_the_per_array_optimisers_steps():
   """flatten_optimizer runs both optimisers on one vector of all parameters: two updates (so that
   SGD's momentum and Adam's moments carry over) must move every Q-net parameter as optax's

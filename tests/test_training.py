@@ -80,7 +80,10 @@ def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
   assert r.returncode == 0, r.stderr
   assert [json.loads(line)["iteration"] for line in open(part / "metrics.jsonl")] == [10, 20, 25, 30]
   with open(part / "config.json") as f:
-    assert json.load(f)["train"]["iterations"] == 30
+    saved = json.load(f)
+  assert saved["train"]["iterations"] == 30
+  # the optimiser states' layout decided for this backend is kept, not left to the next machine's
+  assert saved["agent"]["flatten_optimizer"] is False
   assert sorted(os.listdir(part / "snapshots")) == ["iteration-000010", "iteration-000020", "iteration-000030"]
   # each start of the run notes what it ran on, the resumed ones appended
   starts = [json.loads(line) for line in open(part / "machine.jsonl")]
@@ -346,28 +349,6 @@ def test_gpu_autotune_level_added_unless_named():
   assert cli.set_gpu_autotune_level(env) == "--xla_gpu_autotune_level=4"
   with pytest.raises(ValueError, match="MJXSORT_GPU_AUTOTUNE_LEVEL must be 0-4, got 'high'"):
     cli.set_gpu_autotune_level({"MJXSORT_GPU_AUTOTUNE_LEVEL": "high"})
-
-
-def test_gpu_parallel_codegen_added_unless_named():
-  from mjxsort import cli
-  env = {}
-  assert cli.set_gpu_parallel_codegen(env, cores=16) == (
-      "--xla_gpu_enable_llvm_module_compilation_parallelism=true"
-      " --xla_gpu_force_compilation_parallelism=16") == env["XLA_FLAGS"]
-  # the user's own settings win, each on its own
-  env = {"XLA_FLAGS": "--xla_gpu_enable_llvm_module_compilation_parallelism=false"}
-  assert cli.set_gpu_parallel_codegen(env, cores=4) == (
-      "--xla_gpu_enable_llvm_module_compilation_parallelism=false"
-      " --xla_gpu_force_compilation_parallelism=4")
-  env = {"XLA_FLAGS": "--xla_gpu_force_compilation_parallelism=2"}
-  assert cli.set_gpu_parallel_codegen(env, cores=16) == (
-      "--xla_gpu_force_compilation_parallelism=2"
-      " --xla_gpu_enable_llvm_module_compilation_parallelism=true")
-  env = {"XLA_FLAGS": "--xla_dump_to=/tmp/d"}
-  assert cli.set_gpu_compiler_flags(env).split() == [
-      "--xla_dump_to=/tmp/d", "--xla_gpu_autotune_level=2",
-      "--xla_gpu_enable_llvm_module_compilation_parallelism=true",
-      f"--xla_gpu_force_compilation_parallelism={os.cpu_count()}"]
 
 
 def test_bad_autotune_level_is_a_clear_error_from_both_clis(monkeypatch, capsys):
