@@ -3,7 +3,7 @@ mask fwd on s', mask fwd+bwd on s) per batch size and dtype, and greedy acting f
 
   python bench/learner_speed.py [--batches 15,64,256] [--dtypes float32,bfloat16] [--act 1024]
       [--norm fused,flax] [--size 224] [--seeds 1,3] [--next-forward separate,joint] [--profile DIR]
-      [--profile-compile DIR] [--optimizer tree,flat]
+      [--profile-compile DIR] [--optimizer auto|tree,flat]
 
 --seeds S vmaps the update over S independent learners (as `train.py --n-seeds S` does), each with
 its own batch: the figure is the time of all S updates together.
@@ -31,7 +31,7 @@ import jax.numpy as jnp  # noqa: E402
 
 import profile_summary  # noqa: E402
 from common import emit, timed  # noqa: E402
-from mjxsort import networks  # noqa: E402
+from mjxsort import dqn, networks  # noqa: E402
 from mjxsort.dqn import Agent, AgentConfig  # noqa: E402
 from mjxsort.exploration import ucb_action  # noqa: E402
 from mjxsort.networks import NetConfig  # noqa: E402
@@ -58,7 +58,8 @@ def main():
   p.add_argument("--norm", default="fused", help="fused (mjxsort's) and/or flax")
   p.add_argument("--seeds", default="1", help="learners vmapped side by side")
   p.add_argument("--next-forward", default="separate", help="separate and/or joint (AgentConfig.joint_next_forward)")
-  p.add_argument("--optimizer", default="tree", help="tree and/or flat (AgentConfig.flatten_optimizer)")
+  p.add_argument("--optimizer", default="auto",
+                 help="auto (train.py's: flat on a GPU), tree and/or flat (AgentConfig.flatten_optimizer)")
   p.add_argument("--profile", default="", metavar="DIR",
                  help="also trace 5 updates of the first configuration into DIR (jax.profiler, Perfetto "
                       "trace) and print where their device time goes (bench/profile_summary.py)")
@@ -71,8 +72,12 @@ def main():
   for dtype, norm, forward, optimizer in ((d, m, f, o) for m in args.norm.split(",") for d in args.dtypes.split(",")
                                           for f in forwards for o in args.optimizer.split(",")):
     networks.Norm = FlaxNorm if norm == "flax" else FUSED_NORM
-    agent = Agent(AgentConfig(joint_next_forward=forward == "joint", flatten_optimizer=optimizer == "flat"),
+    if optimizer not in ("auto", "tree", "flat"):
+      raise SystemExit(f"--optimizer: auto, tree or flat, got {optimizer!r}")
+    flat = {"auto": None, "tree": False, "flat": True}[optimizer]
+    agent = Agent(AgentConfig(joint_next_forward=forward == "joint", flatten_optimizer=flat),
                   NetConfig(compute_dtype=dtype), 8)
+    optimizer = "flat" if dqn.flatten_optimizer_for(agent.config, jax.default_backend()) else "tree"
     for seeds, b in ((int(s), int(x)) for s in args.seeds.split(",") for x in args.batches.split(",")):
       stack = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (seeds,) + x.shape), tree)
       learner = jax.vmap(agent.init, (0, None))(jax.random.split(jax.random.PRNGKey(0), seeds), n)
