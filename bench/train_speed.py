@@ -109,7 +109,8 @@ def main():
     per_it = min(chunk_s) / args.chunk
     emit(bench="train_speed", n_envs=n_envs, updates_per_iteration=args.updates, dtype=args.dtype,
          preset=args.preset, pad_acting_to_batch=args.pad_acting, joint_next_forward=args.joint_next_forward,
-         flatten_optimizer=dqn.flatten_optimizer_for(config.agent, jax.default_backend()), batch_size=config.replay.batch_size,
+         flatten_optimizer=dqn.flatten_optimizer_for(config.agent, jax.default_backend()),
+         batch_size=config.replay.batch_size,
          iteration_ms=per_it * 1e3, pushes_per_s=n_envs / per_it, updates_per_s=args.updates / per_it,
          compile_s=compile_s, lower_s=lower_s, compile_traced=bool(compile_dir), side_by_side=int(barrier_n or 1),
          chunk_ms_per_iteration=[round(c / args.chunk * 1e3, 2) for c in chunk_s],

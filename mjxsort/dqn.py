@@ -77,6 +77,7 @@ class AgentConfig:
   iteration is 5 % slower flat). train.py writes the value it used into config.json, since a
   checkpoint's optimiser states are flat or per array; --resume keeps it, and a run from
   before the option resumes per array."""
+
   def __post_init__(self):
     if not 0.0 <= self.gamma < 1.0:
       raise ValueError(f"AgentConfig.gamma must be in [0, 1), got {self.gamma}")
