@@ -25,7 +25,8 @@ def fast() -> RunConfig:
   iterations: epsilon decays over the first 600, learning starts after 800 pushes, a target update
   every 120 iterations (240 updates; with 60, i.e. 120 updates, the predicted Q overestimated and
   the same seed completed 10 % of the protocol after 4,900 iterations, against 60 % after 4,000),
-  the gamma schedule over the first 300 iterations. On an H200 an iteration takes ~86-95 ms and
+  the gamma schedule over the first 300 iterations. On an H200 an iteration took ~86-95 ms with
+  per-array optimisers (the flat ones, the GPU default now, are not timed in the chunk yet) and
   compiling the chunk 194-287 s cold at XLA's autotuning level 4, 138 s at level 2 (train.py's
   default); after 6,600 iterations seed 0 completed 77.5 % of the protocol (docs/RESULTS.md, "A
   seventh GPU run")."""
