@@ -419,3 +419,22 @@ def test_a_damaged_checkpoint_is_a_clear_error_naming_the_file(tmp_path):
   np.savez(state_file, other=np.zeros(3))  # an .npz of something else
   with pytest.raises(checkpoint.CheckpointError, match="lacks array 'leaf_00000'"):
     checkpoint.load_state(str(tmp_path), template)
+
+
+def test_a_checkpoint_keeps_its_optimiser_layout_and_the_other_layout_is_refused(tmp_path):
+  """Flat and per-array optimiser states are different pytrees: each round-trips, and resuming
+  one into the other's layout (a hand-edited config.json) is a clear error, not a wrong state."""
+  from mjxsort.dqn import Agent, AgentConfig
+  from mjxsort.networks import tiny_net_config
+  learners = {flat: Agent(AgentConfig(flatten_optimizer=flat), tiny_net_config(), 4).init(
+      jax.random.PRNGKey(0), 16) for flat in (False, True)}
+  for flat, learner in learners.items():
+    run = tmp_path / f"flat{flat}"
+    checkpoint.save_state(str(run), learner, 3)
+    restored = checkpoint.load_state(str(run), jax.eval_shape(lambda: learner))
+    for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(learner)):
+      np.testing.assert_array_equal(a, b)
+    other = jax.eval_shape(lambda: learners[not flat])
+    with pytest.raises(checkpoint.CheckpointError,
+                       match="made with a different configuration|this configuration needs"):
+      checkpoint.load_state(str(run), other)
