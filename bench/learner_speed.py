@@ -66,14 +66,15 @@ def main():
   p.add_argument("--profile-compile", default="", metavar="DIR",
                  help="trace the first configuration's compilation into DIR and print the compiler's host time per event")
   args = p.parse_args()
+  bad = [o for o in args.optimizer.split(",") if o not in ("auto", "tree", "flat")]
+  if bad:  # before any configuration is compiled
+    raise SystemExit(f"--optimizer: auto, tree or flat, got {bad[0]!r}")
   profiled = compile_profiled = False
   n = args.size
   forwards = args.next_forward.split(",")
   for dtype, norm, forward, optimizer in ((d, m, f, o) for m in args.norm.split(",") for d in args.dtypes.split(",")
                                           for f in forwards for o in args.optimizer.split(",")):
     networks.Norm = FlaxNorm if norm == "flax" else FUSED_NORM
-    if optimizer not in ("auto", "tree", "flat"):
-      raise SystemExit(f"--optimizer: auto, tree or flat, got {optimizer!r}")
     flat = {"auto": None, "tree": False, "flat": True}[optimizer]
     agent = Agent(AgentConfig(joint_next_forward=forward == "joint", flatten_optimizer=flat),
                   NetConfig(compute_dtype=dtype), 8)
