@@ -16,6 +16,8 @@
 #          iterations at 5.5, an H200): to train longer, run `train` and `eval` as two commands
 #        Runs from any directory (train.py and evaluate.py from the repository root).
 #        PACK_AUTOTUNE=1 adds OUT_DIR/autotune.tar.gz after train/resume (bench/xla_autotune_pack.py).
+#        TRAIN_MINUTES=M gives train/resume M minutes instead of 8.5 (a command that must fit the
+#          device time a session has left; the iteration and compile figures stay comparable).
 set -u
 out=${1:?usage: bench/gpu_results.sh OUT_DIR train|resume|eval|train-eval ...}
 part=${2:?usage: bench/gpu_results.sh OUT_DIR train|resume|eval|train-eval ...}
@@ -29,7 +31,9 @@ cd "$(dirname "$0")/.." || exit 2
 export PYTHONUNBUFFERED=1
 source bench/machine_info.sh
 machine_info "$out/machine.txt"
-minutes=8.5
+minutes=${TRAIN_MINUTES:-8.5}
+awk "BEGIN {exit !(\"$minutes\" + 0 > 0 && \"$minutes\" ~ /^[0-9]*[.]?[0-9]+$/)}" ||
+  { echo "bench/gpu_results.sh: TRAIN_MINUTES must be a positive number of minutes, got '$minutes'" >&2; exit 2; }
 eval_flags=()
 if [ "$part" = train-eval ]; then
   minutes=${1:?train-eval needs MINUTES}; shift
