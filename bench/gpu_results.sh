@@ -32,8 +32,6 @@ export PYTHONUNBUFFERED=1
 source bench/machine_info.sh
 machine_info "$out/machine.txt"
 minutes=${TRAIN_MINUTES:-8.5}
-awk "BEGIN {exit !(\"$minutes\" + 0 > 0 && \"$minutes\" ~ /^[0-9]*[.]?[0-9]+$/)}" ||
-  { echo "bench/gpu_results.sh: TRAIN_MINUTES must be a positive number of minutes, got '$minutes'" >&2; exit 2; }
 eval_flags=()
 if [ "$part" = train-eval ]; then
   minutes=${1:?train-eval needs MINUTES}; shift
@@ -42,6 +40,10 @@ if [ "$part" = train-eval ]; then
   [ $# -gt 0 ] && shift  # the "--"
   eval_flags=("$@")
   set -- "${train_flags[@]}"
+fi
+if [ "$part" != eval ]; then
+  awk "BEGIN {exit !(\"$minutes\" ~ /^[0-9]*[.]?[0-9]+$/ && \"$minutes\" + 0 > 0)}" ||
+    { echo "bench/gpu_results.sh: the training minutes (TRAIN_MINUTES, or train-eval's MINUTES) must be a positive number, got '$minutes'" >&2; exit 2; }
 fi
 run=/tmp/run
 sent=/tmp/run.snapshots-sent  # the snapshot directories already packed, one per line
