@@ -13,6 +13,9 @@ from mjxsort.machine import device_name
 
 cli.set_gpu_autotune_level()  # the CLIs' XLA setting (before JAX starts its backend); rows say so
 
+# the benches' --optimizer names for AgentConfig.flatten_optimizer (auto: None, train.py's default)
+OPTIMIZER_SETTINGS = {"auto": None, "tree": False, "flat": True}
+
 
 @functools.lru_cache(maxsize=1)
 def git_commit() -> str:

@@ -30,7 +30,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import profile_summary  # noqa: E402
-from common import emit, timed  # noqa: E402
+from common import OPTIMIZER_SETTINGS, emit, timed  # noqa: E402
 from mjxsort import dqn, networks  # noqa: E402
 from mjxsort.dqn import Agent, AgentConfig  # noqa: E402
 from mjxsort.exploration import ucb_action  # noqa: E402
@@ -66,7 +66,7 @@ def main():
   p.add_argument("--profile-compile", default="", metavar="DIR",
                  help="trace the first configuration's compilation into DIR and print the compiler's host time per event")
   args = p.parse_args()
-  bad = [o for o in args.optimizer.split(",") if o not in ("auto", "tree", "flat")]
+  bad = [o for o in args.optimizer.split(",") if o not in OPTIMIZER_SETTINGS]
   if bad:  # before any configuration is compiled
     raise SystemExit(f"--optimizer: auto, tree or flat, got {bad[0]!r}")
   profiled = compile_profiled = False
@@ -75,8 +75,7 @@ def main():
   for dtype, norm, forward, optimizer in ((d, m, f, o) for m in args.norm.split(",") for d in args.dtypes.split(",")
                                           for f in forwards for o in args.optimizer.split(",")):
     networks.Norm = FlaxNorm if norm == "flax" else FUSED_NORM
-    flat = {"auto": None, "tree": False, "flat": True}[optimizer]
-    agent = Agent(AgentConfig(joint_next_forward=forward == "joint", flatten_optimizer=flat),
+    agent = Agent(AgentConfig(joint_next_forward=forward == "joint", flatten_optimizer=OPTIMIZER_SETTINGS[optimizer]),
                   NetConfig(compute_dtype=dtype), 8)
     optimizer = "flat" if dqn.flatten_optimizer_for(agent.config, jax.default_backend()) else "tree"
     for seeds, b in ((int(s), int(x)) for s in args.seeds.split(",") for x in args.batches.split(",")):

@@ -29,7 +29,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import profile_summary  # noqa: E402
-from common import emit, timed  # noqa: E402
+from common import OPTIMIZER_SETTINGS, emit, timed  # noqa: E402
 from mjxsort import dqn, exploration, presets, replay as rp  # noqa: E402
 from mjxsort.env import heightmap as hm  # noqa: E402
 from mjxsort.env.wrappers import make_reset_pool  # noqa: E402
@@ -50,7 +50,7 @@ def main():
                       "per named scope of the training step (act, env_step/physics, update, ...) and per kernel")
   p.add_argument("--profile-iterations", type=int, default=2, help="iterations traced by --profile")
   p.add_argument("--joint-next-forward", action="store_true", help="AgentConfig.joint_next_forward")
-  p.add_argument("--optimizer", choices=("auto", "tree", "flat"), default="auto",
+  p.add_argument("--optimizer", choices=tuple(OPTIMIZER_SETTINGS), default="auto",
                  help="AgentConfig.flatten_optimizer: auto (None, by backend, as train.py), tree, flat")
   p.add_argument("--batch-size", type=int, default=0, help="ReplayConfig.batch_size (0: the preset's)")
   p.add_argument("--profile-compile", default="", metavar="DIR",
@@ -75,7 +75,7 @@ def main():
         env=dict(ray_rows_per_chunk=rows), net=dict(compute_dtype=args.dtype),
         explore=dict(learning_starts=0),
         agent=dict(joint_next_forward=args.joint_next_forward,
-                   flatten_optimizer={"auto": None, "tree": False, "flat": True}[args.optimizer]),
+                   flatten_optimizer=OPTIMIZER_SETTINGS[args.optimizer]),
         replay=dict(batch_size=args.batch_size or base.replay.batch_size),
         train=dict(n_envs=n_envs, updates_per_iteration=args.updates, chunk_iterations=args.chunk,
                    reset_pool_size=max(64, n_envs), pad_acting_to_batch=args.pad_acting)))
