@@ -1,8 +1,10 @@
-"""The README's set-up commands and CI stay in step; the bench tools' attribution of a profile and
-their count of convolution traffic."""
+"""The README's set-up commands and CI stay in step; stdout stays free for the benches' JSON lines;
+the bench tools' attribution of a profile and their count of convolution traffic."""
 
 import os
 import re
+import subprocess
+import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -19,6 +21,13 @@ def test_ci_runs_the_readme_test_command():
   assert "pytest" in commands[1]
   ci = open(os.path.join(ROOT, ".ci", "run")).read()
   assert commands[1] in ci.splitlines()
+
+
+def test_importing_the_environment_prints_nothing_on_stdout():
+  # MJX prints a note on stdout when its optional Warp backend is missing (as in CI)
+  done = subprocess.run([sys.executable, "-c", "import mjxsort.env"], capture_output=True, text=True,
+                        cwd=ROOT, check=True)
+  assert done.stdout == ""
 
 
 def test_profile_scopes_name_the_parts_of_a_compiled_program():
