@@ -1,5 +1,6 @@
 """curves.png: the `fast` preset's seeds each trained in one 9-minute command (seeds 0 and 2 on an
-H100, seed 1 on an H200 and again on another H100, 2026-12-22) against seed 0's seventh run (two
+H100, seed 1 on an H200 and again on another H100, 2026-12-22; seed 3 on a third H100 with the
+flat optimiser, the same steps, 2026-12-24) against seed 0's seventh run (two
 commands, H200, 2026-12-21), over iterations; protocol.png: their protocol completion (test step: plain SGD 3e-4)
 against iterations. Run in docs/runs: python fast-seeds/curves.py"""
 import runpy
@@ -18,14 +19,15 @@ protocol = {
                                    3600: "fast-seed2-onecmd-h100/eval-sgd3e-4"},
     "seed 1, one command (H100)": {2000: "fast-seed1-onecmd-h100/snapshot2000-eval-sgd3e-4-cpu",
                                    2700: "fast-seed1-onecmd-h100/eval-sgd3e-4"},
+    "seed 3, one command (H100)": {3800: "fast-seed3-onecmd-h100/eval-sgd3e-4-cpu"},
 }
 
 
 if __name__ == "__main__":
   one_command = [*compare.load_seeds("fast-seed0-onecmd-h100"), *compare.load_seeds("fast-seed1-h200"),
-                 *compare.load_seeds("fast-seed2-onecmd-h100")]
+                 *compare.load_seeds("fast-seed2-onecmd-h100"), *compare.load_seeds("fast-seed3-onecmd-h100")]
   # seed 1's H100 run apart: a group's curve ends with its shortest run (2,700 iterations)
-  groups = {"seeds 0, 1 (H200), 2: one 9-minute command each": one_command,
+  groups = {"seeds 0, 1 (H200), 2, 3: one 9-minute command each": one_command,
             "seed 1, one command on another H100": compare.load_seeds("fast-seed1-onecmd-h100"),
             "seed 0, seventh run (two commands)": compare.load_seeds(f"{seventh}/it6600")}
   plots.save_run_comparison("fast-seeds/curves.png", groups,
