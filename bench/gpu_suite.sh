@@ -46,8 +46,9 @@
 #      per array (--no-flatten-optimizer), and as it is with XLA's code generation on one thread
 #      per core (--xla_gpu_force_compilation_parallelism); compile_s and each 100-iteration
 #      chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its metrics.jsonl). Each may take ~250 s
-#      where no autotuning results are shipped for the card: give the part two commands there
-#      (VARIANTS="as_is tree", then VARIANTS=force_parallelism)
+#      where no autotuning results are shipped for the card: give the part one variant per command
+#      there. PACK_AUTOTUNE=1 packs each variant's results as OUT_DIR/autotune_<variant>.tar.gz
+#      (bench/xla_autotune_pack.py), to ship them
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
 #      solver's loops masked, no control flow: EnvConfig.solver_without_control_flow), then batch 1
 #      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
@@ -137,6 +138,10 @@ if [ "$part" = g ]; then
     env JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" timeout 290 python3 train.py --quiet \
       --preset fast --gamma 0.99 --iterations 200 --out-dir "/tmp/run-$v" "${flags[@]}" 2>>"$out/stderr.log"
     cp "/tmp/run-$v/metrics.jsonl" "$out/train_$v.jsonl" 2>/dev/null
+    if [ "${PACK_AUTOTUNE:-0}" = 1 ]; then
+      rm -f "$out/autotune_$v.tar.gz"
+      JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v python3 bench/xla_autotune_pack.py pack "$out/autotune_$v.tar.gz" >>"$out/stderr.log" 2>&1
+    fi
   done
   exit 0
 fi
