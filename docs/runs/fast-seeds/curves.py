@@ -19,7 +19,8 @@ protocol = {
                                    3600: "fast-seed2-onecmd-h100/eval-sgd3e-4"},
     "seed 1, one command (H100)": {2000: "fast-seed1-onecmd-h100/snapshot2000-eval-sgd3e-4-cpu",
                                    2700: "fast-seed1-onecmd-h100/eval-sgd3e-4"},
-    "seed 3, one command (H100)": {3800: "fast-seed3-onecmd-h100/eval-sgd3e-4-cpu"},
+    "seed 3, one command (H100)": {2000: "fast-seed3-onecmd-h100/snapshot2000-eval-sgd3e-4-cpu",
+                                   3800: "fast-seed3-onecmd-h100/eval-sgd3e-4-cpu"},
 }
 
 
