@@ -68,7 +68,7 @@ def main():
   args = p.parse_args()
   bad = [o for o in args.optimizer.split(",") if o not in OPTIMIZER_SETTINGS]
   if bad:  # before any configuration is compiled
-    raise SystemExit(f"--optimizer: auto, tree or flat, got {bad[0]!r}")
+    raise SystemExit(f"--optimizer: one of {', '.join(OPTIMIZER_SETTINGS)}, got {bad[0]!r}")
   profiled = compile_profiled = False
   n = args.size
   forwards = args.next_forward.split(",")
