@@ -48,7 +48,10 @@
 #      chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its metrics.jsonl). Each may take ~250 s
 #      where no autotuning results are shipped for the card: give the part one variant per command
 #      there. PACK_AUTOTUNE=1 packs each variant's results as OUT_DIR/autotune_<variant>.tar.gz
-#      (bench/xla_autotune_pack.py), to ship them
+#      (bench/xla_autotune_pack.py), to ship them. Variant norm_two: as it is, in a copy of this
+#      tree with bench/patches/instance-norm-two-reductions.patch applied (9dab110's instance-norm
+#      backward: two full-size reductions per activation instead of four, the same gradients).
+#      G_LIMIT_S: each process's limit (290 s)
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
 #      solver's loops masked, no control flow: EnvConfig.solver_without_control_flow), then batch 1
 #      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
@@ -130,12 +133,18 @@ if [ "$part" = x ]; then
 fi
 if [ "$part" = g ]; then
   for v in ${VARIANTS:-as_is tree force_parallelism}; do
-    flags=(); xla=${XLA_FLAGS:-}
+    flags=(); xla=${XLA_FLAGS:-}; tree=$PWD
     [ $v = tree ] && flags=(--no-flatten-optimizer)
     [ $v = force_parallelism ] && xla="$xla --xla_gpu_force_compilation_parallelism=$(nproc)"
+    if [ $v = norm_two ]; then  # this tree with bench/patches/instance-norm-two-reductions.patch applied
+      tree=/tmp/tree-norm_two; rm -rf "$tree"; mkdir -p "$tree"
+      tar --exclude=./.whl --exclude=./.git -c . | tar -x -C "$tree"
+      patch -s -d "$tree" -p1 < bench/patches/instance-norm-two-reductions.patch || { echo "norm_two: patch failed" >&2; continue; }
+    fi
     rm -rf "/tmp/cache-$v" "/tmp/run-$v"
     echo "== train_$v" >&2
-    env JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" timeout 290 python3 train.py --quiet \
+    env JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" PYTHONPATH="$tree:${PYTHONPATH:-}" \
+      timeout "${G_LIMIT_S:-290}" python3 "$tree/train.py" --quiet \
       --preset fast --gamma 0.99 --iterations 200 --out-dir "/tmp/run-$v" "${flags[@]}" 2>>"$out/stderr.log"
     cp "/tmp/run-$v/metrics.jsonl" "$out/train_$v.jsonl" 2>/dev/null
     if [ "${PACK_AUTOTUNE:-0}" = 1 ]; then
