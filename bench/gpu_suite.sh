@@ -10,10 +10,8 @@
 #   t: the default configuration's (thesis preset: 1 scene, 1 update of batch 15, 224 x 224, float32)
 #      training iteration, timed and profiled per part (act, env_step/physics, env_step/heightmap,
 #      replay, update; 5 iterations traced): where a 40,000-iteration run's time goes
-#   n: the `fast` update (batch 32) as it is and with 9dab110's instance-norm backward (two full-size
-#      reductions per activation instead of four; reverted for now: a `git archive` of that commit),
-#      each in its own process; then batch 128 (what a larger batch costs against more updates);
-#      NORM_TWO_TREE=DIR takes 9dab110's tree from DIR instead of `git archive`
+#   n: the `fast` update at batch 32, then at batch 128 (what a larger batch costs against more
+#      updates), each in its own process
 #   o: the `fast` update (batch 32) with optax's per-array optimisers (as it is) and with both
 #      optimisers on one flat parameter vector (AgentConfig.flatten_optimizer), each in its own
 #      process and profiled (device operations and busy time per update)
@@ -48,10 +46,7 @@
 #      chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its metrics.jsonl). Each may take ~250 s
 #      where no autotuning results are shipped for the card: give the part one variant per command
 #      there. PACK_AUTOTUNE=1 packs each variant's results as OUT_DIR/autotune_<variant>.tar.gz
-#      (bench/xla_autotune_pack.py), to ship them. Variant norm_two: as it is, in a copy of this
-#      tree with bench/patches/instance-norm-two-reductions.patch applied (9dab110's instance-norm
-#      backward: two full-size reductions per activation instead of four, the same gradients).
-#      G_LIMIT_S: each process's limit (290 s)
+#      (bench/xla_autotune_pack.py), to ship them. G_LIMIT_S: each process's limit (290 s)
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
 #      solver's loops masked, no control flow: EnvConfig.solver_without_control_flow), then batch 1
 #      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
@@ -133,18 +128,12 @@ if [ "$part" = x ]; then
 fi
 if [ "$part" = g ]; then
   for v in ${VARIANTS:-as_is tree force_parallelism}; do
-    flags=(); xla=${XLA_FLAGS:-}; tree=$PWD
+    flags=(); xla=${XLA_FLAGS:-}
     [ $v = tree ] && flags=(--no-flatten-optimizer)
     [ $v = force_parallelism ] && xla="$xla --xla_gpu_force_compilation_parallelism=$(nproc)"
-    if [ $v = norm_two ]; then  # this tree with bench/patches/instance-norm-two-reductions.patch applied
-      tree=/tmp/tree-norm_two; rm -rf "$tree"; mkdir -p "$tree"
-      tar --exclude=./.whl --exclude=./.git -c . | tar -x -C "$tree"
-      patch -s -d "$tree" -p1 < bench/patches/instance-norm-two-reductions.patch || { echo "norm_two: patch failed" >&2; continue; }
-    fi
     rm -rf "/tmp/cache-$v" "/tmp/run-$v"
     echo "== train_$v" >&2
-    env JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" PYTHONPATH="$tree:${PYTHONPATH:-}" \
-      timeout "${G_LIMIT_S:-290}" python3 "$tree/train.py" --quiet \
+    env JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" timeout "${G_LIMIT_S:-290}" python3 train.py --quiet \
       --preset fast --gamma 0.99 --iterations 200 --out-dir "/tmp/run-$v" "${flags[@]}" 2>>"$out/stderr.log"
     cp "/tmp/run-$v/metrics.jsonl" "$out/train_$v.jsonl" 2>/dev/null
     if [ "${PACK_AUTOTUNE:-0}" = 1 ]; then
@@ -169,19 +158,9 @@ if [ "$part" = t ]; then
   exit 0
 fi
 if [ "$part" = n ]; then
-  # 9dab110's tree: NORM_TWO_TREE if given (e.g. `git archive 9dab110 | tar -x -C DIR`, carried
-  # to a machine whose copy of the checkout has no git history), else from this checkout's history
-  if [ -n "${NORM_TWO_TREE:-}" ]; then
-    two=$NORM_TWO_TREE
-  else
-    two=/tmp/mjxsort-9dab110; rm -rf "$two"; mkdir -p "$two" && git archive 9dab110 | tar -x -C "$two"
-  fi
-  [ -f "$two/bench/learner_speed.py" ] || { echo "bench/gpu_suite.sh n: no 9dab110 tree in $two" >&2; exit 2; }
   fast_update=(--size 64 --dtypes bfloat16 --act "")
-  run 200 learner_64_b32_norm_four python3 bench/learner_speed.py "${fast_update[@]}" --batches 32
-  run 200 learner_64_b32_norm_two env PYTHONPATH="$two:${PYTHONPATH:-}" python3 "$two/bench/learner_speed.py" \
-    "${fast_update[@]}" --batches 32
-  run 170 learner_64_b128 python3 bench/learner_speed.py "${fast_update[@]}" --batches 128
+  run 200 learner_64_b32 python3 bench/learner_speed.py "${fast_update[@]}" --batches 32
+  run 200 learner_64_b128 python3 bench/learner_speed.py "${fast_update[@]}" --batches 128
   exit 0
 fi
 if [ "$part" = o ]; then

@@ -4,7 +4,10 @@ The forward pass keeps only its input (in the activation dtype) and two per-(sam
 float32 statistics for the backward pass, which recomputes the normalised values from them,
 instead of the full-size float32 intermediates autodiff through `flax.linen.InstanceNorm` on a
 float32 copy may keep. Measured on an H100 (docs/PERFORMANCE.md) this gains only ~2 % per update
-and ~13 % compile time: XLA had fused most of those casts already.
+and ~13 % compile time: XLA had fused most of those casts already. The backward takes the three
+gradients from two sums per (sample, channel) instead of four full-size reductions: 2.6 and 7.5 % off
+the `fast` training iteration in two same-machine pairs on an H100 (docs/PERFORMANCE.md, fifty-fifth
+session).
 """
 
 from __future__ import annotations
@@ -48,12 +51,14 @@ def _bwd(eps, relu, res, dy):
   dy = dy.astype(jnp.float32)
   if relu:
     dy = jnp.where(xhat * scale + bias > 0, dy, 0.0)
-  dscale = jnp.sum(dy * xhat, axis=(0, 1, 2))
-  dbias = jnp.sum(dy, axis=(0, 1, 2))
-  g = dy * scale
-  g_mean = jnp.mean(g, axis=_AXES, keepdims=True)
-  gx_mean = jnp.mean(g * xhat, axis=_AXES, keepdims=True)
-  dx = rstd * (g - g_mean - xhat * gx_mean)
+  # two full-size reductions per (sample, channel), shared by all three gradients (XLA fuses
+  # them into one pass); dscale, dbias and the mean terms of dx are their sums and scalings
+  sum_dy = jnp.sum(dy, axis=_AXES, keepdims=True)
+  sum_dy_xhat = jnp.sum(dy * xhat, axis=_AXES, keepdims=True)
+  n = x.shape[1] * x.shape[2]
+  dscale = jnp.sum(sum_dy_xhat, axis=(0, 1, 2))
+  dbias = jnp.sum(sum_dy, axis=(0, 1, 2))
+  dx = (rstd * scale) * (dy - sum_dy / n - xhat * (sum_dy_xhat / n))
   return dx.astype(x.dtype), dscale.astype(scale.dtype), dbias.astype(bias.dtype)
 
 

@@ -1,6 +1,5 @@
 """The README's set-up commands and CI stay in step; stdout stays free for the benches' JSON lines;
-the bench patches apply; the bench tools' attribution of a profile and their count of convolution
-traffic."""
+the bench tools' attribution of a profile and their count of convolution traffic."""
 
 import os
 import re
@@ -29,17 +28,6 @@ def test_importing_the_environment_prints_nothing_on_stdout():
   done = subprocess.run([sys.executable, "-c", "import mjxsort.env"], capture_output=True, text=True,
                         cwd=ROOT, check=True)
   assert done.stdout == ""
-
-
-def test_bench_patches_apply_to_this_tree():
-  # bench/gpu_suite.sh applies them to a copy of the tree for its A/B variants
-  folder = os.path.join(ROOT, "bench", "patches")
-  patches = sorted(f for f in os.listdir(folder) if f.endswith(".patch"))
-  assert patches
-  for name in patches:
-    done = subprocess.run(["git", "apply", "--check", os.path.join(folder, name)], capture_output=True,
-                          text=True, cwd=ROOT)
-    assert done.returncode == 0, f"{name}: {done.stderr}"
 
 
 def test_profile_scopes_name_the_parts_of_a_compiled_program():
