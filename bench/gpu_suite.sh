@@ -9,7 +9,8 @@
 #      joint s/s' forward (its batch-128 line is part n's)
 #   t: the default configuration's (thesis preset: 1 scene, 1 update of batch 15, 224 x 224, float32)
 #      training iteration, timed and profiled per part (act, env_step/physics, env_step/heightmap,
-#      replay, update; 5 iterations traced): where a 40,000-iteration run's time goes
+#      replay, update; 5 iterations traced): where a 40,000-iteration run's time goes. GRAPHS=off
+#      turns XLA's command buffers off, whose kernels the profile cannot attribute to a part
 #   n: the `fast` update at batch 32, then at batch 128 (what a larger batch costs against more
 #      updates), each in its own process
 #   o: the `fast` update (batch 32) with optax's per-array optimisers (as it is) and with both
@@ -46,7 +47,10 @@
 #      chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its metrics.jsonl). Each may take ~250 s
 #      where no autotuning results are shipped for the card: give the part one variant per command
 #      there. PACK_AUTOTUNE=1 packs each variant's results as OUT_DIR/autotune_<variant>.tar.gz
-#      (bench/xla_autotune_pack.py), to ship them. G_LIMIT_S: each process's limit (290 s)
+#      (bench/xla_autotune_pack.py), to ship them. G_LIMIT_S: each process's limit (290 s).
+#      RERUN=1: after each, a second process loads that executable from its cache and runs 400
+#      iterations (OUT_DIR/train_<variant>_rerun.jsonl; on the fifty-fifth session's H100 the
+#      processes that had compiled ran 15-21 ms per iteration slower than those that loaded)
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
 #      solver's loops masked, no control flow: EnvConfig.solver_without_control_flow), then batch 1
 #      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
@@ -136,6 +140,12 @@ if [ "$part" = g ]; then
     env JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" timeout "${G_LIMIT_S:-290}" python3 train.py --quiet \
       --preset fast --gamma 0.99 --iterations 200 --out-dir "/tmp/run-$v" "${flags[@]}" 2>>"$out/stderr.log"
     cp "/tmp/run-$v/metrics.jsonl" "$out/train_$v.jsonl" 2>/dev/null
+    if [ "${RERUN:-0}" = 1 ]; then  # a new process that loads the executable the first compiled
+      rm -rf "/tmp/run2-$v"
+      env JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" timeout 150 python3 train.py --quiet \
+        --preset fast --gamma 0.99 --iterations 400 --out-dir "/tmp/run2-$v" "${flags[@]}" 2>>"$out/stderr.log"
+      cp "/tmp/run2-$v/metrics.jsonl" "$out/train_${v}_rerun.jsonl" 2>/dev/null
+    fi
     if [ "${PACK_AUTOTUNE:-0}" = 1 ]; then
       rm -f "$out/autotune_$v.tar.gz"
       JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v python3 bench/xla_autotune_pack.py pack "$out/autotune_$v.tar.gz" >>"$out/stderr.log" 2>&1
@@ -153,7 +163,11 @@ if [ "$part" = l ]; then
   exit 0
 fi
 if [ "$part" = t ]; then
-  run 400 train_thesis_profile python3 bench/train_speed.py --preset thesis --n-envs 1 --updates 1 \
+  # GRAPHS=off: XLA's command buffers (CUDA graphs) off, so that every kernel carries its op name
+  # and the profile attributes it to a part (a graph's kernels do not: its time reads as "other")
+  name=train_thesis_profile xla=${XLA_FLAGS:-}
+  [ "${GRAPHS:-on}" = off ] && name=${name}_graphs_off xla="$xla --xla_gpu_enable_command_buffer="
+  run 400 $name env XLA_FLAGS="$xla" python3 bench/train_speed.py --preset thesis --n-envs 1 --updates 1 \
     --dtype float32 --chunk 20 --profile /tmp/profile-train-thesis --profile-iterations 5
   exit 0
 fi

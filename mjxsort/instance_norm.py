@@ -5,9 +5,9 @@ float32 statistics for the backward pass, which recomputes the normalised values
 instead of the full-size float32 intermediates autodiff through `flax.linen.InstanceNorm` on a
 float32 copy may keep. Measured on an H100 (docs/PERFORMANCE.md) this gains only ~2 % per update
 and ~13 % compile time: XLA had fused most of those casts already. The backward takes the three
-gradients from two sums per (sample, channel) instead of four full-size reductions: 2.6 and 7.5 % off
-the `fast` training iteration in two same-machine pairs on an H100 (docs/PERFORMANCE.md, fifty-fifth
-session).
+gradients from two sums per (sample, channel) instead of four full-size reductions: 2.6 and
+7.5 % off the `fast` training iteration in two same-machine pairs on an H100
+(docs/PERFORMANCE.md, fifty-fifth session).
 """
 
 from __future__ import annotations
