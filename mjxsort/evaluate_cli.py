@@ -67,7 +67,42 @@ def compare(dirs) -> str:
   cols = [("gamma", lambda m: agent(m, "gamma")), ("schedule", lambda m: agent(m, "gamma_schedule")),
           ("loss", lambda m: agent(m, "loss")), ("target", lambda m: agent(m, "target")),
           ("UCB c", lambda m: (m.get("config", {}).get("explore") or {}).get("ucb_c", "-"))]
-  return results_table(rows, cols)
+  table = results_table(rows, cols)
+  per_scene = scene_differences(dirs)
+  return table if per_scene is None else f"{table}\n\n{per_scene}"
+
+
+def _traces_path(d: str) -> str | None:
+  for path in (os.path.join(d, "traces.json"), os.path.join(d, "eval", "traces.json")):
+    if os.path.isfile(path):
+      return path
+  return None
+
+
+def scene_differences(dirs) -> str | None:
+  """Scene by scene, where evaluations of the same scene set part: how many scenes every one
+  completed, none did, and a table of the others (sorted objects and pushes in each). None when
+  an evaluation has no traces.json or the scene sets differ (nothing to pair)."""
+  paths = [_traces_path(d) for d in dirs if os.path.isdir(d)]
+  if len(paths) < 2 or len(paths) < len(dirs) or None in paths:
+    return None
+  runs = []
+  for path in paths:
+    with open(path) as f:
+      runs.append({t["scene"]: t for t in json.load(f)})
+  if any(r.keys() != runs[0].keys() for r in runs):
+    return None
+  done = {s: [r[s]["completed"] for r in runs] for s in runs[0]}
+  parted = [s for s, d in done.items() if len(set(d)) > 1]
+  names = [os.path.basename(os.path.normpath(d)) for d in dirs]
+  lines = [f"Per scene: {sum(all(d) for d in done.values())} of {len(done)} completed in every "
+           f"evaluation, {sum(not any(d) for d in done.values())} in none, {len(parted)} in some "
+           "(cells: sorted objects / pushes, * completed):"]
+  if parted:
+    lines += ["", "| scene | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    cell = lambda t: f"{'*' if t['completed'] else ''}{t['sorted']} / {t['pushes']}"
+    lines += [f"| {s} | " + " | ".join(cell(r[s]) for r in runs) + " |" for s in parted]
+  return "\n".join(lines)
 
 
 def main(argv=None):
@@ -215,7 +250,7 @@ def output_names(dirs) -> list[str]:
 
 
 def _metric_fields(result: dict) -> dict:
-  return {k: v for k, v in result.items() if k in ("n_scenes", "gmax_std", "na_std", *METRICS)}
+  return {k: v for k, v in result.items() if k in ("n_scenes", "complete_ci95", "gmax_std", "na_std", *METRICS)}
 
 
 def _over_seeds(results: dict) -> dict:

@@ -220,10 +220,23 @@ def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
   return g
 
 
+def wilson_interval_pct(successes: int, trials: int, z: float = 1.959964) -> list[float]:
+  """Wilson score interval (95 % for the default z) of a success rate, in percent: what the
+  scene count alone leaves open about a completion rate (38 of 40 scenes: 83.5-98.6 %). It does
+  not cover the spread between float paths of one policy (docs/RESULTS.md)."""
+  if trials <= 0 or not 0 <= successes <= trials:
+    raise ValueError(f"wilson_interval_pct: need 0 <= successes <= trials, trials > 0; got {successes}/{trials}")
+  p, n, z2 = successes / trials, trials, z * z
+  centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+  half = z / (1 + z2 / n) * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+  return [100.0 * max(centre - half, 0.0), 100.0 * min(centre + half, 1.0)]
+
+
 def compute_metrics(episodes: list[dict]) -> dict:
   """Thesis metrics from per-episode records {completed, sorted, pushes, changes}.
-  Complete %; G_max mean/std (objects pushed into their goal per scene); Change % (over all
-  pushes); N_A mean/std (pushes, over completed scenes only). std: population (ddof 0)."""
+  Complete % and its 95 % Wilson interval over the scenes; G_max mean/std (objects pushed into
+  their goal per scene); Change % (over all pushes); N_A mean/std (pushes, over completed scenes
+  only). std: population (ddof 0)."""
   if not episodes:
     raise ValueError("no episodes")
   completed = np.array([e["completed"] for e in episodes], bool)
@@ -232,6 +245,7 @@ def compute_metrics(episodes: list[dict]) -> dict:
   changes = np.array([e["changes"] for e in episodes], float)
   na = pushes[completed]
   return dict(n_scenes=len(episodes), complete_pct=100.0 * completed.mean(),
+              complete_ci95=wilson_interval_pct(int(completed.sum()), len(episodes)),
               gmax_mean=float(gmax.mean()), gmax_std=float(gmax.std()),
               change_pct=100.0 * float(changes.sum() / max(pushes.sum(), 1.0)),
               na_mean=float(na.mean()) if na.size else None,
@@ -255,13 +269,20 @@ def episode_records(scene_list, traces, gamma: float) -> list[dict]:
 
 
 def results_table(rows: list[tuple[str, dict]], extra_cols=()) -> str:
-  head = ["Model", *[c for c, _ in extra_cols], "Complete %", "G_max mean", "G_max std", "Change %",
-          "N_A mean", "N_A std"]
+  head = ["Model", *[c for c, _ in extra_cols], "Complete %", "95 % CI", "G_max mean", "G_max std",
+          "Change %", "N_A mean", "N_A std"]
   lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
   fmt = lambda v, spec: "-" if v is None else format(v, spec)
+
+  def ci(m):
+    interval = m.get("complete_ci95")
+    if interval is None and m.get("n_scenes") and m.get("complete_pct") is not None:
+      # a results.json written before the interval was stored: the same from its counts
+      interval = wilson_interval_pct(round(m["complete_pct"] * m["n_scenes"] / 100), m["n_scenes"])
+    return "-" if interval is None else "{:.1f}-{:.1f}".format(*interval)
   for name, m in rows:
     cells = [name, *[str(get(m)) for _, get in extra_cols],
-             fmt(m["complete_pct"], ".1f"), fmt(m["gmax_mean"], ".3f"), fmt(m["gmax_std"], ".2f"),
+             fmt(m["complete_pct"], ".1f"), ci(m), fmt(m["gmax_mean"], ".3f"), fmt(m["gmax_std"], ".2f"),
              fmt(m["change_pct"], ".1f"), fmt(m["na_mean"], ".1f"), fmt(m["na_std"], ".1f")]
     lines.append("| " + " | ".join(cells) + " |")
   return "\n".join(lines)

@@ -37,6 +37,47 @@ def test_metrics_from_hand_made_traces():
   assert none["na_mean"] is None and none["complete_pct"] == 0.0
 
 
+def test_completion_interval_is_wilsons():
+  # published: 0 of 10 -> 0-27.75 %; by hand from the formula: 38 of 40 -> 83.50-98.62 %
+  assert ev.wilson_interval_pct(0, 10) == pytest.approx([0.0, 27.75], abs=0.01)
+  assert ev.wilson_interval_pct(38, 40) == pytest.approx([83.50, 98.62], abs=0.01)
+  assert ev.wilson_interval_pct(10, 10)[1] == pytest.approx(100.0)
+  z = 1.959964
+  for k, n in ((3, 40), (20, 40), (31, 40), (7, 9)):
+    lo, hi = (b / 100 for b in ev.wilson_interval_pct(k, n))
+    for p in (lo, hi):  # the bounds are the rates whose score test is exactly at z
+      assert (k / n - p) ** 2 == pytest.approx(z * z * p * (1 - p) / n, rel=1e-9)
+    assert lo < k / n < hi
+  m = ev.compute_metrics([dict(completed=c, sorted=1, pushes=3, changes=1) for c in [True] * 38 + [False] * 2])
+  assert m["complete_ci95"] == pytest.approx([83.50, 98.62], abs=0.01)
+  for bad in ((1, 0), (-1, 4), (5, 4)):
+    with pytest.raises(ValueError, match="successes"):
+      ev.wilson_interval_pct(*bad)
+
+
+def test_compare_pairs_two_evaluations_scene_by_scene(tmp_path):
+  from mjxsort import evaluate_cli
+
+  def write(name, completed):
+    d = tmp_path / name
+    d.mkdir()
+    traces = [dict(scene=f"s{i}", completed=c, sorted=6 if c else 4, pushes=10 + i) for i, c in enumerate(completed)]
+    (d / "traces.json").write_text(json.dumps(traces))
+    (d / "results.json").write_text(json.dumps(ev.compute_metrics(
+        [dict(t, changes=t["pushes"]) for t in traces])))
+    return str(d)
+
+  a = write("cpu", [True, True, False, True])
+  b = write("gpu", [True, False, False, False])
+  text = evaluate_cli.compare([a, b])
+  assert "| cpu |" in text and "75.0" in text and "25.0" in text
+  assert "1 of 4 completed in every evaluation, 1 in none, 2 in some" in text
+  assert "| s1 | *6 / 11 | 4 / 11 |" in text and "| s3 | *6 / 13 | 4 / 13 |" in text
+  assert "| s0 |" not in text and "| s2 |" not in text
+  other = write("other-scenes", [True, True, True])  # a different scene set: nothing to pair
+  assert "Per scene" not in evaluate_cli.compare([a, other])
+
+
 def test_pictures_skip_an_episode_that_was_complete_before_the_first_push(tmp_path):
   """A scene whose objects all start in their own goal regions ends at once: no strip for it,
   the other pictures are drawn."""
