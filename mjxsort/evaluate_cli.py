@@ -283,10 +283,12 @@ def _announce(policy, scenes, kind, eval_config, env_config, scene_list):
              if eval_config.adapt else ", no adaptation")
   backend = jax.default_backend()
   most = max_episode_steps(env_config, max(len(s.objects) for s in scene_list))
-  n_dev, per_device = scene_batch(eval_config, kind, len(scene_list))
+  n_dev, per_device = scene_batch(eval_config, kind, len(scene_list) * eval_config.replays)
   at_once = n_dev * per_device
-  batches = f", {at_once} scene{'s' * (at_once > 1)} at a time" if at_once < len(scene_list) else ""
-  print(f"evaluating {policy} on {scenes}: {len(scene_list)} scenes, at most {most} pushes each, "
+  batches = (f", {at_once} scene{'s' * (at_once > 1)} at a time"
+             if at_once < len(scene_list) * eval_config.replays else "")
+  replays = f" x {eval_config.replays} replays" if eval_config.replays > 1 else ""
+  print(f"evaluating {policy} on {scenes}: {len(scene_list)} scenes{replays}, at most {most} pushes each, "
         f"on {backend}{adapt}{batches}",
         file=sys.stderr)
   if backend == "cpu" and kind == "checkpoint" and env_config.heightmap_size >= 64:
@@ -305,6 +307,7 @@ def _announce(policy, scenes, kind, eval_config, env_config, scene_list):
 
 def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
   """One policy on the scene list; writes results, traces and pictures to out."""
+  import jax
   from mjxsort import evaluation as ev
   try:
     run = q = mask = None
@@ -322,15 +325,29 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
     return 2
   os.makedirs(out, exist_ok=True)
   _announce(policy, args.scenes, kind, eval_config, env.config, scene_list)
-  traces = ev.run_episodes(env, specs, kind, eval_config, run, q, mask)
+  # the replays run in the same batches as the scenes themselves: one program, one launch
+  n = len(scene_list)
+  all_specs = jax.tree.map(lambda *a: np.concatenate(a), *[
+      ev.jittered_specs(specs, r, eval_config.replay_jitter_mm, eval_config.seed)
+      for r in range(eval_config.replays)])
+  all_traces = ev.run_episodes(env, all_specs, kind, eval_config, run, q, mask)
   gamma = run.agent.gamma if run else 0.99
-  records = ev.episode_records(scene_list, traces, gamma)
+  replay_records = [ev.episode_records(scene_list, jax.tree.map(lambda x: x[r * n:(r + 1) * n], all_traces), gamma)
+                    for r in range(eval_config.replays)]
+  traces = jax.tree.map(lambda x: x[:n], all_traces)
+  records = replay_records[0]
   overall = ev.compute_metrics(records)
   subsets = sorted({r["subset"] for r in records})
   per_subset = {s: ev.compute_metrics([r for r in records if r["subset"] == s]) for s in subsets}
   config_dict = run.to_dict() if run else {"env": dataclasses.asdict(env.config)}
   results = dict(overall, per_subset=per_subset, policy=policy, scenes=args.scenes,
                  eval=dataclasses.asdict(eval_config), config=config_dict, machine=machine.describe(env))
+  replay_line = ""
+  if eval_config.replays > 1:
+    per_replay = [_metric_fields(ev.compute_metrics(r)) for r in replay_records]
+    summary = _over_seeds(dict(enumerate(per_replay)))
+    results["replays"] = dict(jitter_mm=eval_config.replay_jitter_mm, over_replays=summary, per_replay=per_replay)
+    replay_line = "\n" + _replays_line(eval_config, per_replay, summary) + "\n"
   name = os.path.basename(os.path.normpath(policy))
   table = ev.results_table([(name, overall)] + [(f"  {s}", m) for s, m in per_subset.items()])
   with open(os.path.join(out, "results.json"), "w") as f:
@@ -340,15 +357,30 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
     if run:
       adapt = (f", adapt: {eval_config.adapt_optimizer} step of {eval_config.adapt_learning_rate:g}"
                if eval_config.adapt else ", adapt=False")
-    f.write(f"# Evaluation of {policy} on {args.scenes} ({len(records)} scenes{adapt})\n\n{table}\n")
+    f.write(f"# Evaluation of {policy} on {args.scenes} ({len(records)} scenes{adapt})\n\n{table}\n{replay_line}")
   with open(os.path.join(out, "traces.json"), "w") as f:
     json.dump(records, f)
+  if eval_config.replays > 1:
+    with open(os.path.join(out, "replay_traces.json"), "w") as f:
+      json.dump(replay_records[1:], f)  # replay r's episodes at index r - 1
   _pictures(out, env, scene_list, records, traces, args.plot_episodes)
   if args.video:
     _videos(out, env, scene_list, traces, args.plot_episodes)
-  print(table)
-  print(f"\nwrote {out}/results.md, results.json, traces.json and pictures")
+  print(table + replay_line)
+  print(f"\nwrote {out}/results.md, results.json, traces.json{', replay_traces.json' * (eval_config.replays > 1)} "
+        "and pictures")
   return 0
+
+
+def _replays_line(eval_config, per_replay, summary) -> str:
+  m = lambda k, spec: ("-" if summary[k]["mean"] is None
+                       else f"{summary[k]['mean']:{spec}} +- {summary[k]['std']:{spec}}")
+  each = ", ".join(f"{r['complete_pct']:.1f}" for r in per_replay)
+  return (f"Over {eval_config.replays} replays (the scenes as given, then each object moved by "
+          f"N(0, {eval_config.replay_jitter_mm:g} mm) and turned by N(0, "
+          f"{eval_config.replay_jitter_mm / 20:g}) rad, a new draw per replay; mean +- std): complete "
+          f"{m('complete_pct', '.1f')} % ({each}), G_max {m('gmax_mean', '.2f')}, change "
+          f"{m('change_pct', '.1f')} %, N_A {m('na_mean', '.1f')}")
 
 
 def _pictures(out, env, scene_list, records, traces, n_plot):

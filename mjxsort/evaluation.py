@@ -47,6 +47,16 @@ class EvalConfig:
   """Heightmaps kept per episode for the picture strips."""
   n_devices: int = 0
   """Local devices the scenes are split over; 0: all (the scene list is padded to a multiple)."""
+  replays: int = 1
+  """Evaluations of the scene set: the scenes as given (the protocol; what results.md's table,
+  traces.json and the pictures show), then replays - 1 copies with every object moved and turned
+  a little (replay_jitter_mm), a new draw per copy; results.json's "replays" holds each one's
+  metrics and their mean and std. One policy's figure moves by 10-20 points with the rounding
+  of its arithmetic (docs/RESULTS.md, "One policy on two platforms"): the replays show how far."""
+  replay_jitter_mm: float = 0.1
+  """Std of each object's offset in x and y in a replay, in millimetres; its turn has the std
+  replay_jitter_mm / 20 mm in radians (a cube's corner moves about as far). Far below a
+  heightmap pixel (6 mm at 64 x 64), but enough to part the trajectories."""
   scenes_at_once: int = 0
   """Scenes each device steps together (vmapped); the scene set runs in batches of this size, one
   batch after another. 0: all at once, except on a CPU with adaptation: 1 there, since a batch's
@@ -63,6 +73,11 @@ class EvalConfig:
       raise ValueError(f"EvalConfig.n_devices must be >= 0, got {self.n_devices}")
     if self.scenes_at_once < 0:
       raise ValueError(f"EvalConfig.scenes_at_once must be >= 0, got {self.scenes_at_once}")
+    if self.replays < 1:
+      raise ValueError(f"EvalConfig.replays must be >= 1, got {self.replays}")
+    if not self.replay_jitter_mm >= 0 or (self.replays > 1 and self.replay_jitter_mm == 0):
+      raise ValueError("EvalConfig.replay_jitter_mm must be >= 0, and > 0 with replays > 1, "
+                       f"got {self.replay_jitter_mm}")
 
 
 def max_episode_steps(config: EnvConfig, n_objects: int) -> int:
@@ -82,6 +97,22 @@ def scene_batch(eval_config: EvalConfig, kind: str, n_scenes: int) -> tuple[int,
   no more than the devices need to hold every scene once."""
   n_dev = sharding.check_visible(eval_config.n_devices)
   return n_dev, min(scenes_at_once(eval_config, kind, n_scenes), -(-n_scenes // n_dev))
+
+
+def jittered_specs(specs, replay: int, jitter_mm: float, seed: int = 0):
+  """The scenes of `specs` (a batched SceneSpec, numpy) with every active object moved by
+  N(0, jitter_mm) in x and y and turned by N(0, jitter_mm / 20 mm) radians; replay 0 is `specs`
+  itself. A replay's draw depends only on (seed, replay)."""
+  if replay == 0:
+    return specs
+  rng = np.random.default_rng([seed, replay])
+  sigma = jitter_mm * 1e-3
+  pos, yaw, active = (np.array(a) for a in (specs.pos, specs.yaw, specs.active))
+  offset = rng.normal(0.0, sigma, pos.shape[:-1] + (2,)).astype(pos.dtype)
+  turn = rng.normal(0.0, sigma / 0.02, yaw.shape).astype(yaw.dtype)
+  pos[..., :2] += np.where(active[..., None], offset, 0)
+  yaw += np.where(active, turn, 0)
+  return specs.replace(pos=pos, yaw=yaw, active=active)
 
 
 def env_for_scenes(base: EnvConfig, scene_list) -> BinSortEnv:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from mjxsort import evaluation as ev, presets, scenes as sc
+from mjxsort.env.sorting_env import SceneSpec
 from mjxsort.evaluation import EvalConfig
 from mjxsort.training import RunConfig
 from small_run import SMALL_FLAGS, SMALL_RUN_PROGRAMS
@@ -53,6 +54,30 @@ def test_completion_interval_is_wilsons():
   for bad in ((1, 0), (-1, 4), (5, 4)):
     with pytest.raises(ValueError, match="successes"):
       ev.wilson_interval_pct(*bad)
+
+
+def test_replays_jitter_each_active_object_by_the_stated_spread():
+  n_scenes, n_objects = 4000, 6
+  rng = np.random.default_rng(0)
+  pos = rng.uniform(-0.1, 0.1, (n_scenes, n_objects, 3)).astype(np.float32)
+  pos[..., 2] = np.nan  # resting on the table
+  active = rng.random((n_scenes, n_objects)) < 0.7
+  specs = SceneSpec(pos=pos, yaw=rng.uniform(0, 6, (n_scenes, n_objects)).astype(np.float32), active=active)
+  assert ev.jittered_specs(specs, 0, 0.1) is specs
+  one = ev.jittered_specs(specs, 1, 0.1)
+  dx = (np.asarray(one.pos) - pos)[..., :2]
+  dyaw = np.asarray(one.yaw) - np.asarray(specs.yaw)
+  # N(0, 0.1 mm) in x and y, N(0, 0.1 / 20 rad) in yaw, for the active objects only
+  assert np.std(dx[active]) == pytest.approx(1e-4, rel=0.03) and abs(np.mean(dx[active])) < 3e-6
+  assert np.std(dyaw[active]) == pytest.approx(0.005, rel=0.03)
+  assert np.all(dx[~active] == 0) and np.all(dyaw[~active] == 0)
+  assert np.all(np.isnan(np.asarray(one.pos)[..., 2])) and np.array_equal(np.asarray(one.active), active)
+  np.testing.assert_array_equal(ev.jittered_specs(specs, 1, 0.1).pos, one.pos)  # a draw per (seed, replay)
+  assert not np.allclose(ev.jittered_specs(specs, 2, 0.1).pos[active], one.pos[active])
+  assert not np.allclose(ev.jittered_specs(specs, 1, 0.1, seed=1).pos[active], one.pos[active])
+  for bad in (dict(replays=0), dict(replays=2, replay_jitter_mm=0.0), dict(replay_jitter_mm=-1.0)):
+    with pytest.raises(ValueError, match="replay"):
+      EvalConfig(**bad)
 
 
 def test_compare_pairs_two_evaluations_scene_by_scene(tmp_path):
@@ -144,6 +169,25 @@ def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
     assert key in results["heuristic"]
   r = _evaluate(["--compare", str(tmp_path / "heuristic"), str(tmp_path / "random")])
   assert r.returncode == 0 and "heuristic" in r.stdout and "random" in r.stdout
+  # two of the scenes with a jittered replay each: the batch of 4 as above, the same program;
+  # replay 0 is the scenes as given, episode for episode the run above
+  (tmp_path / "half").mkdir()
+  half = _tiny_protocol(tmp_path / "half", n=2)
+  r = _evaluate(["--policy", "heuristic", "--scenes", str(half), "--out", str(tmp_path / "replayed"),
+                 "--replays", "2", *TINY_ENV_FLAGS, "--plot-episodes", "0"])
+  assert r.returncode == 0, r.stderr
+  assert "2 scenes x 2 replays" in r.stderr
+  replayed = json.loads((tmp_path / "replayed" / "results.json").read_text())
+  whole = json.loads((tmp_path / "heuristic" / "traces.json").read_text())[:2]
+  assert json.loads((tmp_path / "replayed" / "traces.json").read_text()) == whole
+  replays = replayed["replays"]
+  assert replays["jitter_mm"] == 0.1 and len(replays["per_replay"]) == 2
+  assert replays["per_replay"][0]["complete_pct"] == replayed["complete_pct"]
+  assert replays["over_replays"]["complete_pct"]["mean"] == pytest.approx(
+      np.mean([m["complete_pct"] for m in replays["per_replay"]]))
+  other = json.loads((tmp_path / "replayed" / "replay_traces.json").read_text())
+  assert len(other) == 1 and [e["scene"] for e in other[0]] == [e["scene"] for e in whole]
+  assert "Over 2 replays" in (tmp_path / "replayed" / "results.md").read_text()
   r = _evaluate(["--policy", "heuristic", "--scenes", str(scenes), "--out", str(tmp_path / "heuristic"),
                  *TINY_ENV_FLAGS])
   assert r.returncode == 2 and "exists" in r.stderr  # nothing is overwritten without --force
