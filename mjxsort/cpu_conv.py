@@ -15,6 +15,7 @@ with MJXSORT_XLA_CONV_GRADIENTS=1 (bench/learner_cost.py: it counts the GPU prog
 
 from __future__ import annotations
 
+import functools
 import os
 
 import jax
@@ -29,21 +30,23 @@ def wanted() -> bool:
   return jax.default_backend() == "cpu" and os.environ.get("MJXSORT_XLA_CONV_GRADIENTS") != "1"
 
 
-def _forward(x, w):
-  return lax.conv_general_dilated(x, w, (1, 1), "VALID", dimension_numbers=_SPEC)
+def _forward(x, w, out_dtype=None):
+  return lax.conv_general_dilated(x, w, (1, 1), "VALID", dimension_numbers=_SPEC,
+                                  preferred_element_type=out_dtype)
 
 
-@jax.custom_vjp
-def conv_valid(x: jax.Array, w: jax.Array) -> jax.Array:
-  """x (B, H, W, I), w (kh, kw, I, O) -> (B, H - kh + 1, W - kw + 1, O), stride 1, no padding."""
-  return _forward(x, w)
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def conv_valid(x: jax.Array, w: jax.Array, out_dtype=None) -> jax.Array:
+  """x (B, H, W, I), w (kh, kw, I, O) -> (B, H - kh + 1, W - kw + 1, O), stride 1, no padding;
+  out_dtype: the result's dtype (lax's preferred_element_type; None: the operands')."""
+  return _forward(x, w, out_dtype)
 
 
-def _conv_fwd(x, w):
-  return _forward(x, w), (x, w)
+def _conv_fwd(x, w, out_dtype):
+  return _forward(x, w, out_dtype), (x, w)
 
 
-def _conv_bwd(res, g):
+def _conv_bwd(out_dtype, res, g):
   x, w = res
   kh, kw = w.shape[0] - 1, w.shape[1] - 1
   g = g.astype(x.dtype)
@@ -56,7 +59,8 @@ conv_valid.defvjp(_conv_fwd, _conv_bwd)
 
 
 def conv_general_dilated(lhs, rhs, window_strides, padding, lhs_dilation=None, rhs_dilation=None,
-                         dimension_numbers=None, feature_group_count=1, precision=None, **kwargs):
+                         dimension_numbers=None, feature_group_count=1, precision=None,
+                         preferred_element_type=None, **kwargs):
   """`lax.conv_general_dilated` (the signature flax.linen.Conv calls) through `conv_valid` where it
   is the 2-D stride-1 unpadded NHWC/HWIO case, else lax's own."""
   def ones(v):
@@ -66,6 +70,7 @@ def conv_general_dilated(lhs, rhs, window_strides, padding, lhs_dilation=None, r
   nhwc = lhs.ndim == 4 and dimension_numbers == lax.conv_dimension_numbers(lhs.shape, rhs.shape, _SPEC)
   if (nhwc and unpadded and ones(window_strides) and ones(lhs_dilation) and ones(rhs_dilation)
       and feature_group_count == 1 and precision is None and not kwargs and lhs.dtype == rhs.dtype):
-    return conv_valid(lhs, rhs)
+    return conv_valid(lhs, rhs, preferred_element_type)
   return lax.conv_general_dilated(lhs, rhs, window_strides, padding, lhs_dilation, rhs_dilation,
-                                  dimension_numbers, feature_group_count, precision=precision, **kwargs)
+                                  dimension_numbers, feature_group_count, precision=precision,
+                                  preferred_element_type=preferred_element_type, **kwargs)

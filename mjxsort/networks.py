@@ -8,6 +8,7 @@ push orientation at full resolution. The Q head has no final ReLU, so Q can be n
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Literal
 
 import flax.linen as nn
@@ -36,6 +37,13 @@ class NetConfig:
   """Input normalisation: heights are divided by this (metres)."""
   compute_dtype: Literal["float32", "bfloat16"] = "float32"
   """Dtype of convolutions (parameters and norm statistics stay float32)."""
+  float32_head: bool = False
+  """The output convolution's result (Q-values, mask logits) in float32, its operands in
+  compute_dtype. False: in compute_dtype, as before 2026-12-24; with bfloat16 a GPU then returns
+  Q in steps of 1/32 to 1/16 at 4 to 16 (ties, which argmax breaks by index; a test-time step
+  smaller than a step leaves the greedy push where it was), while XLA's CPU backend keeps most
+  of the float32 sums. Not the default until measured on a GPU (docs/RESULTS.md, "One policy on
+  two platforms")."""
 
   def __post_init__(self):
     for name in ("q_channels", "mask_channels"):
@@ -50,12 +58,15 @@ class NetConfig:
     return jnp.bfloat16 if self.compute_dtype == "bfloat16" else jnp.float32
 
 
-def _replicate_conv(x, features, kernel, dtype, name=None, kernel_init=nn.initializers.lecun_normal()):
+def _replicate_conv(x, features, kernel, dtype, name=None, kernel_init=nn.initializers.lecun_normal(),
+                    float32_result=False):
   pad = kernel // 2
   if pad:
     x = jnp.pad(x, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
   # on a CPU, gradients as canonical convolutions: XLA's own run 10-20x slower inside loops (cpu_conv)
   conv = cpu_conv.conv_general_dilated if cpu_conv.wanted() else None
+  if float32_result:
+    conv = functools.partial(conv or jax.lax.conv_general_dilated, preferred_element_type=jnp.float32)
   return nn.Conv(features, (kernel, kernel), padding="VALID", dtype=dtype, name=name,
                  kernel_init=kernel_init, conv_general_dilated=conv)(x)
 
@@ -126,6 +137,7 @@ class HourglassNet(nn.Module):
   latent_blocks: int = 3
   height_scale: float = 0.1
   dtype: jnp.dtype = jnp.float32
+  float32_head: bool = False  # NetConfig.float32_head
 
   @nn.compact
   def __call__(self, heights):
@@ -135,19 +147,19 @@ class HourglassNet(nn.Module):
     x = ResidualBlock(front, self.dtype)(x)
     x = ResidualBlock(middle, self.dtype)(x)
     x = Hourglass(across, self.levels, self.skip_blocks, self.latent_blocks, self.dtype)(x)
-    return _replicate_conv(x, self.n_outputs, 7, self.dtype, name="head",
-                           kernel_init=HEAD_INIT).astype(jnp.float32)
+    return _replicate_conv(x, self.n_outputs, 7, self.dtype, name="head", kernel_init=HEAD_INIT,
+                           float32_result=self.float32_head).astype(jnp.float32)
 
 
 def make_q_net(config: NetConfig, n_rotations: int) -> HourglassNet:
   return HourglassNet(config.q_channels, n_rotations, config.levels, config.skip_blocks,
-                      config.latent_blocks, config.height_scale, config.dtype)
+                      config.latent_blocks, config.height_scale, config.dtype, config.float32_head)
 
 
 def make_mask_net(config: NetConfig, n_rotations: int) -> HourglassNet:
   """Outputs logits; sigmoid(logit) is the predicted probability that a push changes the scene."""
   return HourglassNet(config.mask_channels, n_rotations, config.levels, config.skip_blocks,
-                      config.latent_blocks, config.height_scale, config.dtype)
+                      config.latent_blocks, config.height_scale, config.dtype, config.float32_head)
 
 
 MASKED_Q = -1e9  # Q of actions the mask net predicts to change nothing (finite, unlike -float max)

@@ -41,6 +41,31 @@ def test_gradients_match_lax_autodiff(kernel):
     np.testing.assert_allclose(np.float32(a), b, rtol=0, atol=0.05 * float(jnp.abs(b).max()))
 
 
+def test_a_float32_result_of_bfloat16_operands_matches_lax_autodiff():
+  """The nets' output convolution (NetConfig.float32_head): bfloat16 in, float32 out."""
+  kx, kw, kg = jax.random.split(jax.random.PRNGKey(2), 3)
+  x = jax.random.normal(kx, (2, 9, 9, 3)).astype(jnp.bfloat16)
+  w = jax.random.normal(kw, (7, 7, 3, 4)).astype(jnp.bfloat16)
+  g = jax.random.normal(kg, (2, 3, 3, 4))
+  lax_f32 = lambda x, w: lax.conv_general_dilated(x, w, (1, 1), "VALID", dimension_numbers=SPEC,
+                                                  preferred_element_type=jnp.float32)
+  out, vjp = jax.vjp(lambda x, w: cpu_conv.conv_valid(x, w, jnp.float32), x, w)
+  ref_out, ref_vjp = jax.vjp(lax_f32, x, w)
+  assert out.dtype == jnp.float32
+  # the sums of bfloat16 products in float32, against float32 arithmetic on the same operands
+  exact = _lax_conv(np.float32(x), np.float32(w))
+  np.testing.assert_allclose(out, exact, rtol=1e-5, atol=1e-4)
+  np.testing.assert_allclose(ref_out, exact, rtol=1e-5, atol=1e-4)
+  assert np.mean(np.float32(out) == np.float32(out.astype(jnp.bfloat16))) < 0.1  # not rounded
+  for got, want in zip(vjp(g), ref_vjp(g.astype(jnp.float32))):
+    assert got.dtype == want.dtype == jnp.bfloat16
+    np.testing.assert_allclose(np.float32(got), np.float32(want), rtol=0, atol=0.02 * float(jnp.abs(np.float32(want)).max()))
+  dn = lax.conv_dimension_numbers(x.shape, w.shape, SPEC)
+  routed = cpu_conv.conv_general_dilated(x, w, (1, 1), "VALID", dimension_numbers=dn,
+                                         preferred_element_type=jnp.float32)
+  np.testing.assert_array_equal(routed, out)
+
+
 def test_vmapped_over_weights_matches_lax_autodiff():
   """Per-scene weights (evaluation's adaptation, vmapped seeds): batched kernels."""
   kx, kw = jax.random.split(jax.random.PRNGKey(1))

@@ -1,5 +1,7 @@
 """Q-net, masking, targets, replay, exploration and schedules against hand computation."""
 
+import dataclasses
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -25,6 +27,37 @@ def test_q_net_shape_and_negative_values():
   assert float(q.min()) < 0 < float(q.max())  # no final ReLU
   # instance norm: each image is processed independently of the batch
   np.testing.assert_allclose(apply(params, x[:1]), q[:1], atol=1e-5)
+
+
+def test_float32_head_makes_the_output_convolution_return_float32():
+  """What a GPU runs: the head's convolution itself returns float32 (a bfloat16 result comes out
+  of cuDNN rounded; XLA's CPU backend keeps float32 sums either way, so values cannot tell)."""
+  x = jax.random.uniform(jax.random.PRNGKey(1), (2, 32, 32), maxval=0.05)
+  config = tiny_net_config(compute_dtype="bfloat16")
+
+  def conv_results(float32_head):
+    net = networks.make_q_net(dataclasses.replace(config, float32_head=float32_head), 4)
+    params = net.init(jax.random.PRNGKey(0), x[:1])
+    jaxpr = jax.make_jaxpr(net.apply)(params, x).jaxpr
+    # flax's convolutions inside a custom_vjp (the CPU's gradient form) or not: walk every level
+    found = []
+    def walk(jx):
+      for e in jx.eqns:
+        if e.primitive.name == "conv_general_dilated":
+          found.append((e.invars[0].aval.dtype, e.outvars[0].aval.dtype))
+        for p in e.params.values():
+          for sub in (p if isinstance(p, (tuple, list)) else [p]):
+            inner = getattr(sub, "jaxpr", sub)
+            if hasattr(inner, "eqns"):
+              walk(inner)
+    walk(jaxpr)
+    return found, net.apply(params, x)
+
+  found, q = conv_results(True)
+  assert found[-1] == (jnp.bfloat16, jnp.float32) and q.dtype == jnp.float32
+  assert all(out == jnp.bfloat16 for _, out in found[:-1])  # every other convolution as it was
+  found, _ = conv_results(False)
+  assert all(pair == (jnp.bfloat16, jnp.bfloat16) for pair in found)
 
 
 def test_thesis_size_q_net_parameter_count():
