@@ -130,6 +130,12 @@ def main(argv=None):
     out = args.out or (f"eval-{policy}" if policy in ("heuristic", "random") else os.path.join(policy, "eval"))
     if args.adapt_lr_sweep:
       _check_sweep(args, eval_config)
+    env_flags = cli.overrides_from_args(args, EnvConfig, "env_")
+    if env_flags and any(p not in ("heuristic", "random") for p in args.policy):
+      # a checkpoint's environment is its run's: a flag here would be ignored, not applied
+      flags = ", ".join("--env-" + k.replace("_", "-") for k in env_flags)
+      raise ValueError(f"{flags}: the --env-* flags set the heuristic's and random policy's environment; "
+                       "a run directory is evaluated in its own (its config.json)")
     if os.path.exists(out) and os.listdir(out) and not args.force:
       raise ValueError(f"output directory {out} exists and is not empty; pass --force to overwrite")
   except (ValueError, checkpoint.CheckpointError) as e:

@@ -354,6 +354,11 @@ def test_evaluate_errors(tmp_path, tiny_checkpoint):
   (broken / "policy.npz").write_bytes((tiny_checkpoint / "policy.npz").read_bytes())
   r = _evaluate(["--policy", str(broken), "--out", str(tmp_path / "o2")])
   assert r.returncode == 2 and "shape" in r.stderr
+  # an environment flag with a run directory would be ignored (its config.json decides): refused
+  r = _evaluate(["--policy", str(tiny_checkpoint), "--out", str(tmp_path / "o3"),
+                 "--env-solver-without-control-flow", "--env-heightmap-size", "32"])
+  assert r.returncode == 2 and "--env-solver-without-control-flow, --env-heightmap-size" in r.stderr
+  assert "config.json" in r.stderr and not (tmp_path / "o3").exists()
 
 
 @SMALL_RUN_PROGRAMS
