@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g -> one JSONL file per bench (+ the heuristic's results)
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g|r -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
 #   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
 #   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step
@@ -56,13 +56,18 @@
 #      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
 #      conditionals, and with one solver iteration (a diagnostic of where a launch-bound push
 #      spends its time, not a default)
+#   r: the protocol's spread for one policy on the card: `checkpoints/best` with its test step (plain
+#      SGD 3e-4) and --replays 8 (the scenes as given and 7 jittered copies, all in one batch), as it
+#      is and with NetConfig.float32_head on (a copy of the checkpoint whose config.json says so),
+#      each in its own process; OUT_DIR/replays_<variant>/ (results.md, results.json, traces).
+#      R_LIMIT_S: each process's limit (290 s)
 # Every bench runs under XLA's autotuning level 2, as train.py and evaluate.py do
 # (mjxsort.cli.set_gpu_autotune_level; MJXSORT_GPU_AUTOTUNE_LEVEL=4 for XLA's own), but part k's
 # variants, which name their level.
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g}
-case "$part" in a|b|c|p|q|t|n|o|k|m|l|x|g) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|o|k|m|l|x|g)" >&2; exit 2 ;; esac
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g|r}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g|r}
+case "$part" in a|b|c|p|q|t|n|o|k|m|l|x|g|r) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|o|k|m|l|x|g|r)" >&2; exit 2 ;; esac
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -150,6 +155,19 @@ if [ "$part" = g ]; then
       rm -f "$out/autotune_$v.tar.gz"
       JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v python3 bench/xla_autotune_pack.py pack "$out/autotune_$v.tar.gz" >>"$out/stderr.log" 2>&1
     fi
+  done
+  exit 0
+fi
+if [ "$part" = r ]; then
+  rm -rf /tmp/best-float32-head && cp -r checkpoints/best /tmp/best-float32-head
+  python3 -c "import json, sys; p = sys.argv[1]; c = json.load(open(p)); c['net']['float32_head'] = True; json.dump(c, open(p, 'w'), indent=1)" \
+    /tmp/best-float32-head/config.json
+  for v in as_is float32_head; do
+    policy=checkpoints/best; [ $v = float32_head ] && policy=/tmp/best-float32-head
+    echo "== replays_$v: evaluate.py --policy $policy --replays 8" >&2
+    timeout "${R_LIMIT_S:-290}" python3 evaluate.py --policy $policy --adapt-optimizer sgd --adapt-lr 3e-4 --replays 8 \
+      --plot-episodes 0 --out "$out/replays_$v" --force >>"$out/stderr.log" 2>&1
+    rm -f "$out/replays_$v"/*.png
   done
   exit 0
 fi

@@ -177,10 +177,18 @@ def _evaluate_policies(args, policy: str, seed_runs, eval_config, scene_list, ou
     with open(os.path.join(out, name, "results.json")) as f:
       results[name] = json.load(f)
   summary = _over_seeds(results)
+  extra, table = {}, _seeds_table(results, summary)
+  if eval_config.replays > 1:
+    # each seed's figure as the mean of its replays: the seeds' spread without most of the rounding's
+    replay_means = {k: {m: v["replays"]["over_replays"][m]["mean"] for m in METRICS} for k, v in results.items()}
+    extra["over_seeds_of_replay_means"] = means = _over_seeds(replay_means)
+    fmt = lambda k, spec: "-" if means[k]["mean"] is None else f"{means[k]['mean']:{spec}} +- {means[k]['std']:{spec}}"
+    table += (f"\nOver {len(results)} seeds of each seed's mean over its {eval_config.replays} replays: complete "
+              f"{fmt('complete_pct', '.1f')} %, G_max {fmt('gmax_mean', '.2f')}, change "
+              f"{fmt('change_pct', '.1f')} %, N_A {fmt('na_mean', '.1f')}")
   with open(os.path.join(out, "results.json"), "w") as f:
     json.dump(dict(over_seeds=summary, per_seed={k: _metric_fields(v) for k, v in results.items()},
-                   policy=policy, scenes=args.scenes), f, indent=1)
-  table = _seeds_table(results, summary)
+                   policy=policy, scenes=args.scenes, **extra), f, indent=1)
   with open(os.path.join(out, "results.md"), "w") as f:
     f.write(f"# Evaluation of {policy} ({len(results)} seeds) on {args.scenes}\n\n{table}\n")
   print(table)

@@ -400,6 +400,19 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
   assert code == 0, err
   separate = json.loads((tmp_path / "sep" / "results.json").read_text())
   assert separate["per_seed"] == json.loads((out / "results.json").read_text())["per_seed"]
+  # one scene and a jittered replay of it per seed (a batch of 2, the program above): each seed's
+  # replay mean, then mean and std over the seeds
+  one = tmp_path / "one.json"
+  one.write_text(json.dumps(sc.scenes_to_doc(scene_list[:1])))
+  code, err = _evaluate_here(capsys, ["--policy", *seeds, "--scenes", str(one), "--no-adapt", "--replays", "2",
+                                      "--out", str(tmp_path / "rep")])
+  assert code == 0, err
+  rep = json.loads((tmp_path / "rep" / "results.json").read_text())
+  means = [json.loads((tmp_path / "rep" / f"seed{s}" / "results.json").read_text())["replays"]["over_replays"]
+           ["gmax_mean"]["mean"] for s in (5, 6)]
+  assert rep["over_seeds_of_replay_means"]["gmax_mean"]["mean"] == pytest.approx(np.mean(means))
+  assert rep["over_seeds_of_replay_means"]["gmax_mean"]["std"] == pytest.approx(np.std(means))
+  assert "replays" in (tmp_path / "rep" / "results.md").read_text()
   r = _evaluate(["--policy", *seeds, "--scenes", str(scenes)])
   assert r.returncode == 2 and "several --policy run directories need --out" in r.stderr
   r = _evaluate(["--policy", seeds[0], "heuristic", "--out", str(tmp_path / "mixed")])
