@@ -42,7 +42,7 @@ class EvalConfig:
   rate (Q-net SGD with momentum, weight decay and clip; mask net Adam), their state kept through
   the episode; sgd: plain SGD steps without state (before 2026-12-17)."""
   seed: int = 0
-  """Seed (random policy, tie-breaking)."""
+  """Seed (random policy, tie-breaking, the replays' offsets)."""
   strip_frames: int = 12
   """Heightmaps kept per episode for the picture strips."""
   n_devices: int = 0
@@ -51,8 +51,9 @@ class EvalConfig:
   """Evaluations of the scene set: the scenes as given (the protocol; what results.md's table,
   traces.json and the pictures show), then replays - 1 copies with every object moved and turned
   a little (replay_jitter_mm), a new draw per copy; results.json's "replays" holds each one's
-  metrics and their mean and std. One policy's figure moves by 10-20 points with the rounding
-  of its arithmetic (docs/RESULTS.md, "One policy on two platforms"): the replays show how far."""
+  metrics and their mean and std. One policy's figure moves with the rounding of its arithmetic
+  (checkpoints/best: 77.5-95.0 % in five evaluations, docs/RESULTS.md, "One policy on two
+  platforms"): the replays show how far."""
   replay_jitter_mm: float = 0.1
   """Std of each object's offset in x and y in a replay, in millimetres; its turn has the std
   replay_jitter_mm / 20 mm in radians (a cube's corner moves about as far). Far below a

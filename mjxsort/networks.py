@@ -40,9 +40,9 @@ class NetConfig:
   float32_head: bool = False
   """The output convolution's result (Q-values, mask logits) in float32, its operands in
   compute_dtype. False: in compute_dtype, as before 2026-12-24; with bfloat16 a GPU then returns
-  Q in steps of 1/32 to 1/16 at 4 to 16 (ties, which argmax breaks by index; a test-time step
-  smaller than a step leaves the greedy push where it was), while XLA's CPU backend keeps most
-  of the float32 sums. Not the default until measured on a GPU (docs/RESULTS.md, "One policy on
+  Q in steps of 1/32 to 1/16 at 4 to 16 (ties, which argmax breaks by index; a test-time step's
+  change shows in the greedy choice only once it crosses a step), while XLA's CPU backend keeps
+  most of the float32 sums. Not the default until measured on a GPU (docs/RESULTS.md, "One policy on
   two platforms")."""
 
   def __post_init__(self):
