@@ -56,10 +56,8 @@ def compare(dirs) -> str:
   from mjxsort.evaluation import results_table
   rows = []
   for d in dirs:
-    path = os.path.join(d, "results.json") if os.path.isdir(d) else d
-    if os.path.isdir(d) and not os.path.exists(path) and os.path.exists(os.path.join(d, "eval", "results.json")):
-      path = os.path.join(d, "eval", "results.json")
-    if not os.path.exists(path):
+    path = _evaluation_file(d, "results.json") if os.path.isdir(d) else d
+    if path is None or not os.path.exists(path):
       raise ValueError(f"--compare: no results.json in {d}")
     with open(path) as f:
       rows.append((os.path.basename(os.path.normpath(d)), json.load(f)))
@@ -72,8 +70,9 @@ def compare(dirs) -> str:
   return table if per_scene is None else f"{table}\n\n{per_scene}"
 
 
-def _traces_path(d: str) -> str | None:
-  for path in (os.path.join(d, "traces.json"), os.path.join(d, "eval", "traces.json")):
+def _evaluation_file(d: str, name: str) -> str | None:
+  """d/name, or d/eval/name for a run directory evaluated into its default place; None if neither."""
+  for path in (os.path.join(d, name), os.path.join(d, "eval", name)):
     if os.path.isfile(path):
       return path
   return None
@@ -83,8 +82,8 @@ def scene_differences(dirs) -> str | None:
   """Scene by scene, where evaluations of the same scene set part: how many scenes every one
   completed, none did, and a table of the others (sorted objects and pushes in each). None when
   an evaluation has no traces.json or the scene sets differ (nothing to pair)."""
-  paths = [_traces_path(d) for d in dirs if os.path.isdir(d)]
-  if len(paths) < 2 or len(paths) < len(dirs) or None in paths:
+  paths = [_evaluation_file(d, "traces.json") if os.path.isdir(d) else None for d in dirs]
+  if len(paths) < 2 or None in paths:
     return None
   runs = []
   for path in paths:
@@ -182,7 +181,7 @@ def _evaluate_policies(args, policy: str, seed_runs, eval_config, scene_list, ou
     # each seed's figure as the mean of its replays: the seeds' spread without most of the rounding's
     replay_means = {k: {m: v["replays"]["over_replays"][m]["mean"] for m in METRICS} for k, v in results.items()}
     extra["over_seeds_of_replay_means"] = means = _over_seeds(replay_means)
-    fmt = lambda k, spec: "-" if means[k]["mean"] is None else f"{means[k]['mean']:{spec}} +- {means[k]['std']:{spec}}"
+    fmt = lambda k, spec: _mean_std(means, k, spec)
     table += (f"\nOver {len(results)} seeds of each seed's mean over its {eval_config.replays} replays: complete "
               f"{fmt('complete_pct', '.1f')} %, G_max {fmt('gmax_mean', '.2f')}, change "
               f"{fmt('change_pct', '.1f')} %, N_A {fmt('na_mean', '.1f')}")
@@ -267,6 +266,12 @@ def _metric_fields(result: dict) -> dict:
   return {k: v for k, v in result.items() if k in ("n_scenes", "complete_ci95", "gmax_std", "na_std", *METRICS)}
 
 
+def _mean_std(summary: dict, k: str, spec: str) -> str:
+  """'mean +- std' of metric k in an _over_seeds summary, '-' where no value was there."""
+  m = summary[k]
+  return "-" if m["mean"] is None else f"{m['mean']:{spec}} +- {m['std']:{spec}}"
+
+
 def _over_seeds(results: dict) -> dict:
   """mean and std (ddof 0) over seeds of each metric; N_A over the seeds that completed a scene."""
   out = {}
@@ -280,8 +285,7 @@ def _over_seeds(results: dict) -> dict:
 def _seeds_table(results: dict, summary: dict) -> str:
   from mjxsort.evaluation import results_table
   table = results_table(list(results.items()))
-  fmt = lambda k, spec: ("-" if summary[k]["mean"] is None
-                         else f"{summary[k]['mean']:{spec}} +- {summary[k]['std']:{spec}}")
+  fmt = lambda k, spec: _mean_std(summary, k, spec)
   return (f"{table}\n\nOver {len(results)} seeds (mean +- std of the per-seed figures): complete "
           f"{fmt('complete_pct', '.1f')} %, G_max {fmt('gmax_mean', '.2f')}, change "
           f"{fmt('change_pct', '.1f')} %, N_A {fmt('na_mean', '.1f')}")
@@ -387,8 +391,7 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
 
 
 def _replays_line(eval_config, per_replay, summary) -> str:
-  m = lambda k, spec: ("-" if summary[k]["mean"] is None
-                       else f"{summary[k]['mean']:{spec}} +- {summary[k]['std']:{spec}}")
+  m = lambda k, spec: _mean_std(summary, k, spec)
   each = ", ".join(f"{r['complete_pct']:.1f}" for r in per_replay)
   return (f"Over {eval_config.replays} replays (the scenes as given, then each object moved by "
           f"N(0, {eval_config.replay_jitter_mm:g} mm) and turned by N(0, "
