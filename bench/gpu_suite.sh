@@ -50,7 +50,10 @@
 #      (bench/xla_autotune_pack.py), to ship them. G_LIMIT_S: each process's limit (290 s).
 #      RERUN=1: after each, a second process loads that executable from its cache and runs 400
 #      iterations (OUT_DIR/train_<variant>_rerun.jsonl; on the fifty-fifth session's H100 the
-#      processes that had compiled ran 15-21 ms per iteration slower than those that loaded)
+#      processes that had compiled ran 15-21 ms per iteration slower than those that loaded), and
+#      the cache's largest files are listed (OUT_DIR/cache_sizes_<variant>.txt: the executable's
+#      size). Each process's host threads' CPU time over 10 s after its first chunk:
+#      OUT_DIR/host_threads.jsonl (bench/thread_cpu.py)
 #   l: the environment at batch 1 and 4096 with MJX's own solver loops and as it is (on a GPU the
 #      solver's loops masked, no control flow: EnvConfig.solver_without_control_flow), then batch 1
 #      with XLA's command buffers (CUDA graphs) off, with them extended to while loops and
@@ -136,6 +139,11 @@ if [ "$part" = x ]; then
   exit 0
 fi
 if [ "$part" = g ]; then
+  host_threads() {  # host_threads PID METRICS LABEL: the process's host threads' CPU time over 10 s of
+    # its second chunk (bench/thread_cpu.py), appended to OUT_DIR/host_threads.jsonl; waits for it
+    python3 bench/thread_cpu.py --parent "$1" --after-file "$2" --window 10 --label "$3" >>"$out/host_threads.jsonl" 2>>"$out/stderr.log"
+    wait "$1"
+  }
   for v in ${VARIANTS:-as_is tree force_parallelism}; do
     flags=(); xla=${XLA_FLAGS:-}
     [ $v = tree ] && flags=(--no-flatten-optimizer)
@@ -143,13 +151,16 @@ if [ "$part" = g ]; then
     rm -rf "/tmp/cache-$v" "/tmp/run-$v"
     echo "== train_$v" >&2
     env JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" timeout "${G_LIMIT_S:-290}" python3 train.py --quiet \
-      --preset fast --gamma 0.99 --iterations 200 --out-dir "/tmp/run-$v" "${flags[@]}" 2>>"$out/stderr.log"
+      --preset fast --gamma 0.99 --iterations 200 --out-dir "/tmp/run-$v" "${flags[@]}" 2>>"$out/stderr.log" &
+    host_threads $! "/tmp/run-$v/metrics.jsonl" "$v"
     cp "/tmp/run-$v/metrics.jsonl" "$out/train_$v.jsonl" 2>/dev/null
     if [ "${RERUN:-0}" = 1 ]; then  # a new process that loads the executable the first compiled
       rm -rf "/tmp/run2-$v"
       env JAX_COMPILATION_CACHE_DIR=/tmp/cache-$v XLA_FLAGS="$xla" timeout 150 python3 train.py --quiet \
-        --preset fast --gamma 0.99 --iterations 400 --out-dir "/tmp/run2-$v" "${flags[@]}" 2>>"$out/stderr.log"
+        --preset fast --gamma 0.99 --iterations 400 --out-dir "/tmp/run2-$v" "${flags[@]}" 2>>"$out/stderr.log" &
+      host_threads $! "/tmp/run2-$v/metrics.jsonl" "${v}_rerun"
       cp "/tmp/run2-$v/metrics.jsonl" "$out/train_${v}_rerun.jsonl" 2>/dev/null
+      du -ab "/tmp/cache-$v" 2>/dev/null | sort -n | tail -4 > "$out/cache_sizes_$v.txt"
     fi
     if [ "${PACK_AUTOTUNE:-0}" = 1 ]; then
       rm -f "$out/autotune_$v.tar.gz"
