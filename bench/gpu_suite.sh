@@ -63,7 +63,10 @@
 #      SGD 3e-4) and --replays 8 (the scenes as given and 7 jittered copies, all in one batch), as it
 #      is and with NetConfig.float32_head on (a copy of the checkpoint whose config.json says so),
 #      each in its own process; OUT_DIR/replays_<variant>/ (results.md, results.json, traces).
-#      R_LIMIT_S: each process's limit (290 s); R_VARIANTS: which of the two (both)
+#      R_LIMIT_S: each process's limit (290 s); R_VARIANTS: which of the two (both). Both share one
+#      compilation cache (/tmp/cache-r); PACK_AUTOTUNE=1 packs its autotuning results as
+#      OUT_DIR/autotune_r.tar.gz (the evaluation's kernels are not in the shipped archives: a cold
+#      4-replay evaluation on a fresh H200 was still autotuning 150 s in, fifty-seventh session)
 # Every bench runs under XLA's autotuning level 2, as train.py and evaluate.py do
 # (mjxsort.cli.set_gpu_autotune_level; MJXSORT_GPU_AUTOTUNE_LEVEL=4 for XLA's own), but part k's
 # variants, which name their level.
@@ -170,16 +173,20 @@ if [ "$part" = g ]; then
   exit 0
 fi
 if [ "$part" = r ]; then
-  rm -rf /tmp/best-float32-head && cp -r checkpoints/best /tmp/best-float32-head
+  rm -rf /tmp/cache-r /tmp/best-float32-head && cp -r checkpoints/best /tmp/best-float32-head
   python3 -c "import json, sys; p = sys.argv[1]; c = json.load(open(p)); c['net']['float32_head'] = True; json.dump(c, open(p, 'w'), indent=1)" \
     /tmp/best-float32-head/config.json
   for v in ${R_VARIANTS:-as_is float32_head}; do
     policy=checkpoints/best; [ $v = float32_head ] && policy=/tmp/best-float32-head
     echo "== replays_$v: evaluate.py --policy $policy --replays 8" >&2
-    timeout "${R_LIMIT_S:-290}" python3 evaluate.py --policy $policy --adapt-optimizer sgd --adapt-lr 3e-4 --replays 8 \
-      --plot-episodes 0 --out "$out/replays_$v" --force >>"$out/stderr.log" 2>&1
+    JAX_COMPILATION_CACHE_DIR=/tmp/cache-r timeout "${R_LIMIT_S:-290}" python3 evaluate.py --policy $policy \
+      --adapt-optimizer sgd --adapt-lr 3e-4 --replays 8 --plot-episodes 0 --out "$out/replays_$v" --force >>"$out/stderr.log" 2>&1
     rm -f "$out/replays_$v"/*.png
   done
+  if [ "${PACK_AUTOTUNE:-0}" = 1 ]; then  # the shipped results and what the evaluation's kernels added
+    rm -f "$out/autotune_r.tar.gz"
+    JAX_COMPILATION_CACHE_DIR=/tmp/cache-r python3 bench/xla_autotune_pack.py pack "$out/autotune_r.tar.gz" >>"$out/stderr.log" 2>&1
+  fi
   exit 0
 fi
 if [ "$part" = l ]; then
