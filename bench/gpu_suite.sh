@@ -163,7 +163,7 @@ if [ "$part" = g ]; then
         --preset fast --gamma 0.99 --iterations 400 --out-dir "/tmp/run2-$v" "${flags[@]}" 2>>"$out/stderr.log" &
       host_threads $! "/tmp/run2-$v/metrics.jsonl" "${v}_rerun"
       cp "/tmp/run2-$v/metrics.jsonl" "$out/train_${v}_rerun.jsonl" 2>/dev/null
-      du -ab "/tmp/cache-$v" 2>/dev/null | sort -n | tail -4 > "$out/cache_sizes_$v.txt"
+      find "/tmp/cache-$v" -type f -printf '%s %p\n' 2>/dev/null | sort -n | tail -4 > "$out/cache_sizes_$v.txt"
     fi
     if [ "${PACK_AUTOTUNE:-0}" = 1 ]; then
       rm -f "$out/autotune_$v.tar.gz"
