@@ -15,21 +15,24 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from common import emit  # noqa: E402
-from mjxsort import evaluation as ev, scenes as sc  # noqa: E402
+from mjxsort import cli, evaluation as ev, scenes as sc  # noqa: E402
 
 
 def main():
   p = argparse.ArgumentParser()
   p.add_argument("--policy", default="checkpoints/best")
   p.add_argument("--scenes", default="validation", help="a shipped scene set's name or a scene file")
-  p.add_argument("--n-scenes", type=int, default=4)
+  p.add_argument("--n-scenes", type=int, default=4,
+                 help="the set's first scenes; more than the set holds repeats it (as replays do)")
   p.add_argument("--pushes", type=int, default=3, help="every episode is cut to this many pushes")
   p.add_argument("--at-once", default="1,4", help="scene batch sizes (EvalConfig.scenes_at_once)")
   p.add_argument("--adapt-optimizer", default="sgd", choices=("training", "sgd"))
   p.add_argument("--adapt-lr", type=float, default=3e-4)
   args = p.parse_args()
+  cli.enable_compilation_cache()  # as evaluate.py does: the first call is a user's first call
   run, q, mask = ev.load_run(args.policy)
-  scene_list = sc.load_scenes(args.scenes)[:args.n_scenes]
+  scene_set = sc.load_scenes(args.scenes)
+  scene_list = [scene_set[i % len(scene_set)] for i in range(args.n_scenes)]
   # the step limit alone ends every episode (no extra steps per sorted object)
   env_config = dataclasses.replace(run.env, base_step_limit=args.pushes, step_limit_per_sorted=0)
   run = dataclasses.replace(run, env=env_config)
