@@ -42,7 +42,8 @@ def main():
     cfg = ev.EvalConfig(adapt_optimizer=args.adapt_optimizer, adapt_learning_rate=args.adapt_lr,
                         scenes_at_once=at_once)
     t0 = time.perf_counter()
-    ev.run_episodes(env, specs, "checkpoint", cfg, run, q, mask)
+    first_timing = {}
+    ev.run_episodes(env, specs, "checkpoint", cfg, run, q, mask, timing=first_timing)
     first = time.perf_counter() - t0
     t0 = time.perf_counter()
     out = ev.run_episodes(env, specs, "checkpoint", cfg, run, q, mask)
@@ -50,7 +51,7 @@ def main():
     pushes = int(out["valid"].sum())
     emit(bench="eval_speed", policy=args.policy, scenes=args.scenes, n_scenes=len(scene_list),
          scenes_at_once=at_once, heightmap=env_config.heightmap_size, pushes=pushes,
-         first_call_s=round(first, 1), seconds=round(seconds, 2),
+         first_call_s=round(first, 1), compile_s=round(first_timing["compile_s"], 1), seconds=round(seconds, 2),
          s_per_push=round(seconds / max(pushes, 1), 3))
 
 

@@ -5,6 +5,8 @@ but without a compiled program to load).
   python bench/xla_autotune_pack.py pack OUT.tar.gz   # results + manifest (device, versions)
   python bench/xla_autotune_pack.py count
   python bench/xla_autotune_pack.py drop-executables
+  python bench/xla_autotune_pack.py extend SHIPPED.tar.gz NEW.tar.gz OUT.tar.gz
+      # SHIPPED's results and NEW's in SHIPPED's (its card's) fingerprint folders
 
 The cache is JAX_COMPILATION_CACHE_DIR if set, else train.py's default (~/.cache/mjxsort/jax).
 A packed archive goes to mjxsort/data/xla_autotune/ to ship (mjxsort.xla_autotune). Prints one
@@ -16,6 +18,7 @@ import json
 import os
 import pathlib
 import sys
+import tarfile
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
@@ -24,9 +27,20 @@ from mjxsort import cli, xla_autotune  # noqa: E402
 
 def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("action", choices=["pack", "count", "drop-executables"])
-  parser.add_argument("out", nargs="?", help="pack: the archive to write (must not exist)")
+  parser.add_argument("action", choices=["pack", "count", "drop-executables", "extend"])
+  parser.add_argument("out", nargs="*", help="pack: the archive to write (must not exist); "
+                      "extend: SHIPPED NEW OUT")
   args = parser.parse_args(argv)
+  if args.action == "extend":
+    if len(args.out) != 3:
+      parser.error("extend needs SHIPPED.tar.gz NEW.tar.gz OUT.tar.gz")
+    try:
+      written = xla_autotune.extend(*args.out)
+    except (OSError, ValueError, tarfile.TarError) as e:
+      print(f"error: {e}", file=sys.stderr)
+      return 2
+    print(json.dumps(dict(action="extend", out=args.out[2], results=written)), flush=True)
+    return 0
   cache = cli.compilation_cache_dir()
   folder = pathlib.Path(cache) / xla_autotune.CACHE_SUBDIR
   results = [folder / name for name in xla_autotune.result_files(cache)]
@@ -35,11 +49,11 @@ def main(argv=None):
              autotune_bytes=sum(p.stat().st_size for p in results),
              kernel_cache_bytes=kernels.stat().st_size if kernels.is_file() else None)
   if args.action == "pack":
-    if not args.out:
+    if len(args.out) != 1:
       parser.error("pack needs OUT.tar.gz")
     from mjxsort.machine import device_name
     try:
-      row["packed"] = xla_autotune.pack(cache, args.out, device_name())
+      row["packed"] = xla_autotune.pack(cache, args.out[0], device_name())
     except ValueError as e:
       print(f"error: {e}", file=sys.stderr)
       return 2

@@ -348,7 +348,13 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
   all_specs = jax.tree.map(lambda *a: np.concatenate(a), *[
       ev.jittered_specs(specs, r, eval_config.replay_jitter_mm, eval_config.seed)
       for r in range(eval_config.replays)])
-  all_traces = ev.run_episodes(env, all_specs, kind, eval_config, run, q, mask)
+  timing = {}
+  all_traces = ev.run_episodes(env, all_specs, kind, eval_config, run, q, mask, timing=timing,
+                               on_compiled=lambda s: print(f"compiled in {s:.1f} s", flush=True))
+  pushes = int(all_traces["valid"].sum())
+  timing = dict(compile_s=round(timing["compile_s"], 1), run_s=round(timing["run_s"], 1), pushes=pushes,
+                episodes=len(all_traces["valid"]))
+  print(f"ran {timing['episodes']} episodes ({pushes} pushes) in {timing['run_s']:.1f} s", flush=True)
   gamma = run.agent.gamma if run else 0.99
   replay_records = [ev.episode_records(scene_list, jax.tree.map(lambda x: x[r * n:(r + 1) * n], all_traces), gamma)
                     for r in range(eval_config.replays)]
@@ -359,7 +365,8 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
   per_subset = {s: ev.compute_metrics([r for r in records if r["subset"] == s]) for s in subsets}
   config_dict = run.to_dict() if run else {"env": dataclasses.asdict(env.config)}
   results = dict(overall, per_subset=per_subset, policy=policy, scenes=args.scenes,
-                 eval=dataclasses.asdict(eval_config), config=config_dict, machine=machine.describe(env))
+                 eval=dataclasses.asdict(eval_config), config=config_dict, machine=machine.describe(env),
+                 timing=timing)
   replay_line = ""
   if eval_config.replays > 1:
     per_replay = [_metric_fields(ev.compute_metrics(r)) for r in replay_records]

@@ -11,7 +11,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
-from typing import Literal
+import time
+from typing import Callable, Literal
 
 import jax
 import jax.numpy as jnp
@@ -141,11 +142,14 @@ def load_run(policy_dir: str):
 
 
 def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run: RunConfig | None = None,
-                 q_params=None, mask_params=None, scene_ids=None):
+                 q_params=None, mask_params=None, scene_ids=None,
+                 on_compiled: Callable[[float], None] | None = None, timing: dict | None = None):
   """Runs every scene to its end. kind: "checkpoint", "heuristic" or "random". Returns numpy
   traces with a leading scene axis and a time axis of max_episode_steps (entries after a scene's
   end: valid False). A scene's random stream depends only on its id (default: its index), so a
-  scene gives the same result in any batch."""
+  scene gives the same result in any batch. on_compiled(seconds) is called once the program is
+  compiled (or loaded from a cache), before the episodes run; `timing`, if given, gets compile_s
+  and run_s (the episodes, their results copied to the host)."""
   n_scenes = specs.pos.shape[0]
   ids = jnp.arange(n_scenes) if scene_ids is None else jnp.asarray(scene_ids)
   # batches of n_dev x per_device scenes, each split over the devices; pad with copies of the
@@ -158,8 +162,19 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
   mesh = sharding.make_mesh(n_dev)
   specs, ids = jax.device_put((specs, ids), NamedSharding(mesh, PartitionSpec(None, sharding.SCENE_AXIS)))
   program = episode_program(env.config, kind, eval_config, run)
-  out = program(specs, ids, (q_params, mask_params), jnp.float32(eval_config.adapt_learning_rate))
-  return jax.tree.map(lambda x: np.asarray(x).reshape((-1,) + x.shape[2:])[:n_scenes], out)
+  args = (specs, ids, (q_params, mask_params), jnp.float32(eval_config.adapt_learning_rate))
+  # compiled ahead of the call, to tell compiling from running (a minute or more each on a GPU);
+  # JAX keeps the executable, so a sweep's next call with the same shapes compiles nothing
+  start = time.perf_counter()
+  compiled = program.lower(*args).compile()
+  compile_s = time.perf_counter() - start
+  if on_compiled is not None:
+    on_compiled(compile_s)
+  start = time.perf_counter()
+  out = jax.tree.map(lambda x: np.asarray(x).reshape((-1,) + x.shape[2:])[:n_scenes], compiled(*args))
+  if timing is not None:
+    timing.update(compile_s=compile_s, run_s=time.perf_counter() - start)
+  return out
 
 
 def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, run: RunConfig | None = None):

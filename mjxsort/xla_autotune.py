@@ -139,3 +139,36 @@ def pack(cache_dir: str, out_path: str, device: str, software: dict[str, str] | 
     for name in files:
       tar.add(source / name, arcname=name)
   return len(files)
+
+
+def extend(shipped: str, new: str, out_path: str) -> int:
+  """Writes to the tar.gz `out_path` (which must not exist) the results of the archive `shipped`
+  and those of the archive `new` that lie in the fingerprint folders `shipped` holds, i.e. the
+  same card's (a machine's cache also holds the other cards' seeded results, each in its own
+  folder); a result in both keeps `shipped`'s file. The manifest is `shipped`'s with the new
+  count. Both must be of the same software. Returns the number of results written."""
+  if os.path.exists(out_path):
+    raise ValueError(f"{out_path} exists; choose another name")
+  results, manifests = {}, []
+  for is_new, archive in ((False, shipped), (True, new)):
+    with tarfile.open(archive, "r:gz") as tar:
+      manifests.append(_manifest_of(tar, pathlib.Path(archive)))
+      folders = {name.rpartition("/")[0] for name in results}
+      for member in tar.getmembers():
+        if member.name == MANIFEST or not member.isfile():
+          continue
+        if not _is_result_name(member.name):
+          raise ValueError(f"{archive}: unexpected member {member.name!r}")
+        if is_new and member.name.rpartition("/")[0] not in folders:
+          continue  # another card's folder
+        results.setdefault(member.name, tar.extractfile(member).read())
+  if manifests[0].get("software") != manifests[1].get("software"):
+    raise ValueError(f"{shipped} and {new} are of different software: "
+                     f"{manifests[0].get('software')} against {manifests[1].get('software')}")
+  manifest = json.dumps({**manifests[0], "results": len(results)}, indent=1).encode()
+  with tarfile.open(out_path, "w:gz") as tar:
+    for name, data in {MANIFEST: manifest, **dict(sorted(results.items()))}.items():
+      info = tarfile.TarInfo(name)
+      info.size = len(data)
+      tar.addfile(info, io.BytesIO(data))
+  return len(results)

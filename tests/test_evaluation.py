@@ -187,6 +187,11 @@ def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
       np.mean([m["complete_pct"] for m in replays["per_replay"]]))
   other = json.loads((tmp_path / "replayed" / "replay_traces.json").read_text())
   assert len(other) == 1 and [e["scene"] for e in other[0]] == [e["scene"] for e in whole]
+  # where the time went: compiling (said as soon as it ends), then every episode's pushes
+  timing = replayed["timing"]
+  assert (timing["episodes"], timing["pushes"]) == (4, sum(e["pushes"] for e in whole + other[0]))
+  assert timing["compile_s"] >= 0 and timing["run_s"] >= 0
+  assert r.stdout.index("compiled in ") < r.stdout.index(f"ran 4 episodes ({timing['pushes']} pushes) in ")
   assert "Over 2 replays" in (tmp_path / "replayed" / "results.md").read_text()
   r = _evaluate(["--policy", "heuristic", "--scenes", str(scenes), "--out", str(tmp_path / "heuristic"),
                  *TINY_ENV_FLAGS])
@@ -216,6 +221,18 @@ def _check_video(out):
     # the scene before each push; the GIF encoder merges identical frames (no-change pushes)
     assert 1 <= frames[-1] <= len(episode["actions"]), (i, frames)
   assert max(frames) > 1, frames
+
+
+def _backend_compiles(call):
+  """(call(), the number of programs XLA compiled meanwhile), from JAX's compile events."""
+  events = []
+  listener = lambda name, seconds, **kw: events.append(name)  # noqa: E731
+  jax.monitoring.register_event_duration_secs_listener(listener)
+  try:
+    result = call()
+  finally:
+    jax.monitoring.unregister_event_duration_listener(listener)
+  return result, events.count("/jax/core/compile/backend_compile_duration")
 
 
 @pytest.fixture(scope="module")
@@ -251,10 +268,12 @@ def test_adaptation_changes_scene_weights_not_the_checkpoint(tmp_path, tiny_chec
   np.testing.assert_allclose(pairs["q"][:, 0], adapted["q"][:, 0], rtol=1e-4, atol=1e-5)
   assert np.all(pairs["adapt_delta"] > 0)
   # ten times the step size (the thesis' 1e-4 is the default), the same compiled program
-  larger = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=True, adapt_learning_rate=1e-3),
-                           run, q, mask)
+  larger, compiles = _backend_compiles(lambda: ev.run_episodes(
+      env, specs, "checkpoint", EvalConfig(adapt=True, adapt_learning_rate=1e-3), run, q, mask))
   assert np.all(larger["adapt_delta"] > 3 * adapted["adapt_delta"]), (larger["adapt_delta"], adapted["adapt_delta"])
-  assert ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=True), run)._cache_size() == 1
+  assert compiles == 0
+  # (the count sees a compile: a small new program, too quick for the persistent cache to keep)
+  assert _backend_compiles(lambda: jax.jit(lambda x: x * 3 + 1).lower(1.0).compile())[1] == 1
   assert np.all(frozen["adapt_delta"] == 0)
   assert hashlib.sha256((tiny_checkpoint / "policy.npz").read_bytes()).hexdigest() == digest
   # and through the CLI, both steps as a sweep in one process: each the pushes of its own run above
@@ -450,9 +469,10 @@ def test_policies_of_one_configuration_run_one_compiled_program(tiny_checkpoint)
   assert (program.lower(specs_in, ids, (q, mask), lr).as_text()
           == program.lower(specs_in, ids, (other_q, mask), lr).as_text())
   a = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, q, mask)
-  b = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, other_q, mask)
+  b, compiles = _backend_compiles(lambda: ev.run_episodes(
+      env, specs, "checkpoint", EvalConfig(adapt=False), run, other_q, mask))
   assert ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=False), run) is program
-  assert program._cache_size() == 1  # compiled once for both policies
+  assert compiles == 0  # compiled once for both policies
   assert not np.array_equal(a["action"], b["action"])  # and each ran with its own weights
 
 

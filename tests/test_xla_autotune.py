@@ -178,3 +178,32 @@ def test_the_pack_script_counts_and_packs_the_fingerprint_layout(tmp_path, monke
   assert xla_autotune_pack.main(["drop-executables"]) == 0
   assert json.loads(capsys.readouterr().out)["dropped_files"] == 1
   assert len(xla_autotune.result_files(str(tmp_path / "cache"))) == 3  # the results stay
+
+
+def test_extend_adds_the_new_results_of_the_shipped_cards_folder_only(tmp_path, capsys):
+  """A machine's cache holds every card's seeded results, each in its fingerprint folder: the
+  extended archive takes the new ones of the shipped archive's folder alone, keeps the shipped
+  file where both hold one, and counts them in the manifest."""
+  import os
+  import sys
+  sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "bench"))
+  import xla_autotune_pack
+  write_archive(tmp_path / "shipped.tar.gz", {"h100/a.pb": b"old", "h100/b.pb": b"b"})
+  write_archive(tmp_path / "new.tar.gz", {"h100/a.pb": b"other", "h100/c.pb": b"c",
+                                          "h200/d.pb": b"d", "e.pb": b"flat"})
+  out = tmp_path / "out.tar.gz"
+  argv = ["extend", str(tmp_path / "shipped.tar.gz"), str(tmp_path / "new.tar.gz"), str(out)]
+  assert xla_autotune_pack.main(argv) == 0
+  assert json.loads(capsys.readouterr().out)["results"] == 3
+  with tarfile.open(out, "r:gz") as tar:
+    members = {m.name: tar.extractfile(m).read() for m in tar.getmembers()}
+  manifest = json.loads(members.pop("manifest.json"))
+  assert members == {"h100/a.pb": b"old", "h100/b.pb": b"b", "h100/c.pb": b"c"}
+  assert manifest == {"device": "NVIDIA H200", "software": VERSIONS, "results": 3}
+  assert xla_autotune_pack.main(argv) == 2  # never over an existing file
+  assert "exists" in capsys.readouterr().err
+  write_archive(tmp_path / "other.tar.gz", {"h100/f.pb": b"f"}, software={**VERSIONS, "jaxlib": "0.0.1"})
+  argv = ["extend", str(tmp_path / "shipped.tar.gz"), str(tmp_path / "other.tar.gz"), str(tmp_path / "o2.tar.gz")]
+  assert xla_autotune_pack.main(argv) == 2
+  assert "different software" in capsys.readouterr().err
+  assert not (tmp_path / "o2.tar.gz").exists()
