@@ -263,7 +263,8 @@ def output_names(dirs) -> list[str]:
 
 
 def _metric_fields(result: dict) -> dict:
-  return {k: v for k, v in result.items() if k in ("n_scenes", "complete_ci95", "gmax_std", "na_std", *METRICS)}
+  return {k: v for k, v in result.items()
+          if k in ("n_scenes", "complete_ci95", "gmax_std", "na_std", "ended_by", *METRICS)}
 
 
 def _mean_std(summary: dict, k: str, spec: str) -> str:
@@ -375,6 +376,7 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
     replay_line = "\n" + _replays_line(eval_config, per_replay, summary) + "\n"
   name = os.path.basename(os.path.normpath(policy))
   table = ev.results_table([(name, overall)] + [(f"  {s}", m) for s, m in per_subset.items()])
+  table += "\n\n" + _ended_line(replay_records, env.config.max_no_change)
   with open(os.path.join(out, "results.json"), "w") as f:
     json.dump(results, f, indent=1)
   with open(os.path.join(out, "results.md"), "w") as f:
@@ -395,6 +397,19 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
   print(f"\nwrote {out}/results.md, results.json, traces.json{', replay_traces.json' * (eval_config.replays > 1)} "
         "and pictures")
   return 0
+
+
+def _ended_line(replay_records, max_no_change: int) -> str:
+  """How the uncompleted episodes ended, over the scenes as given and, with replays, over all."""
+  def counts(records):
+    failed = [r for r in records if not r["completed"]]
+    stuck = sum(r["ended_by"] == "no_change" for r in failed)
+    return (f"{len(failed)} of {len(records)}: {stuck} after more than {max_no_change} pushes in a "
+            f"row without change, {len(failed) - stuck} at the push limit")
+  line = f"Not completed: {counts(replay_records[0])}"
+  if len(replay_records) > 1:
+    line += f"; over all {len(replay_records)} replays {counts([r for rs in replay_records for r in rs])}"
+  return line + "."
 
 
 def _replays_line(eval_config, per_replay, summary) -> str:

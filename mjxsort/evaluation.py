@@ -250,7 +250,9 @@ def _episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, 
     trace["qpos"] = jnp.where(ended[:, None], final.data.qpos, trace["qpos"])
     # how far test-time adaptation moved this scene's copy of the weights
     delta = optax.global_norm(jax.tree.map(lambda a, b: a - b, adapted, params)) if kind == "checkpoint" else 0.0
-    return dict(trace, terminal=final.terminal, truncated=final.truncated, sorted=final.sorted_count,
+    # the truncation's reason: more than max_no_change pushes in a row that changed nothing
+    return dict(trace, terminal=final.terminal, truncated=final.truncated,
+                stuck=final.truncated & (final.no_change_count > c.max_no_change), sorted=final.sorted_count,
                 steps=final.step_count, frames=frames, initial_active=state.active,
                 adapt_delta=jnp.asarray(delta, jnp.float32))
 
@@ -283,7 +285,8 @@ def compute_metrics(episodes: list[dict]) -> dict:
   """Thesis metrics from per-episode records {completed, sorted, pushes, changes}.
   Complete % and its 95 % Wilson interval over the scenes; G_max mean/std (objects pushed into
   their goal per scene); Change % (over all pushes); N_A mean/std (pushes, over completed scenes
-  only). std: population (ddof 0)."""
+  only). std: population (ddof 0). Where the records say how each episode ended, the
+  uncompleted ones' reasons are counted (ended_by: scenes per reason)."""
   if not episodes:
     raise ValueError("no episodes")
   completed = np.array([e["completed"] for e in episodes], bool)
@@ -291,7 +294,10 @@ def compute_metrics(episodes: list[dict]) -> dict:
   pushes = np.array([e["pushes"] for e in episodes], float)
   changes = np.array([e["changes"] for e in episodes], float)
   na = pushes[completed]
-  return dict(n_scenes=len(episodes), complete_pct=100.0 * completed.mean(),
+  reasons = {}
+  if all("ended_by" in e for e in episodes):
+    reasons = dict(ended_by={r: sum(e["ended_by"] == r for e in episodes) for r in ("goal", "no_change", "push_limit")})
+  return dict(n_scenes=len(episodes), complete_pct=100.0 * completed.mean(), **reasons,
               complete_ci95=wilson_interval_pct(int(completed.sum()), len(episodes)),
               gmax_mean=float(gmax.mean()), gmax_std=float(gmax.std()),
               change_pct=100.0 * float(changes.sum() / max(pushes.sum(), 1.0)),
@@ -300,13 +306,17 @@ def compute_metrics(episodes: list[dict]) -> dict:
 
 
 def episode_records(scene_list, traces, gamma: float) -> list[dict]:
+  """One record per scene of `run_episodes`' traces. ended_by: "goal", "no_change" (truncated after
+  more than EnvConfig.max_no_change pushes in a row without change) or "push_limit"."""
   records = []
   for i, s in enumerate(scene_list):
     valid = traces["valid"][i]
     n = int(valid.sum())
     rewards = traces["reward"][i][:n]
+    completed = bool(traces["terminal"][i])
+    ended_by = "goal" if completed else "no_change" if traces["stuck"][i] else "push_limit"
     records.append(dict(
-        scene=s.name, subset=s.subset, completed=bool(traces["terminal"][i]),
+        scene=s.name, subset=s.subset, completed=completed, ended_by=ended_by,
         truncated=bool(traces["truncated"][i]), sorted=int(traces["sorted"][i]), pushes=n,
         changes=int(traces["changed"][i][:n].sum()),
         actions=traces["action"][i][:n].tolist(), rewards=[float(r) for r in rewards],

@@ -164,6 +164,19 @@ def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
   _check_video(tmp_path / "heuristic")
   assert results["heuristic"]["complete_pct"] >= 75, results["heuristic"]
   assert results["random"]["complete_pct"] <= 25, results["random"]
+  # how each episode ended, told apart by its rewards (a push that changes nothing and sorts
+  # nothing earns the negative no-change reward alone): more than 5 such pushes at the end of an
+  # uncompleted episode is the no-change rule, fewer the push limit
+  for policy in ("heuristic", "random"):
+    records = json.loads((tmp_path / policy / "traces.json").read_text())
+    for e in records:
+      trailing = next((k for k, r in enumerate(reversed(e["rewards"])) if r >= 0), len(e["rewards"]))
+      expected = "goal" if e["completed"] else "no_change" if trailing > 5 else "push_limit"
+      assert e["ended_by"] == expected, (policy, e["scene"], e["rewards"])
+    ended = results[policy]["ended_by"]
+    assert ended == {r: sum(e["ended_by"] == r for e in records) for r in ("goal", "no_change", "push_limit")}
+    assert sum(ended.values()) == 4
+  assert any(e["ended_by"] != "goal" for e in json.loads((tmp_path / "random" / "traces.json").read_text()))
   for key in ("complete_pct", "gmax_mean", "gmax_std", "change_pct", "na_mean", "na_std",
               "per_subset", "n_scenes", "config"):
     assert key in results["heuristic"]
@@ -192,6 +205,7 @@ def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
   assert (timing["episodes"], timing["pushes"]) == (4, sum(e["pushes"] for e in whole + other[0]))
   assert timing["compile_s"] >= 0 and timing["run_s"] >= 0
   assert r.stdout.index("compiled in ") < r.stdout.index(f"ran 4 episodes ({timing['pushes']} pushes) in ")
+  assert re.search(r"Not completed: \d of 2: .*; over all 2 replays \d of 4: \d after more than 5 pushes", r.stdout)
   assert "Over 2 replays" in (tmp_path / "replayed" / "results.md").read_text()
   r = _evaluate(["--policy", "heuristic", "--scenes", str(scenes), "--out", str(tmp_path / "heuristic"),
                  *TINY_ENV_FLAGS])
