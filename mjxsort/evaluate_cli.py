@@ -293,7 +293,7 @@ def _seeds_table(results: dict, summary: dict) -> str:
 
 
 def _announce(policy, scenes, kind, eval_config, env_config, scene_list):
-  """What is about to run, on stderr: the batch is one program with no output until it ends."""
+  """What is about to run, on stderr: the batch is one program, silent between its compile and its end."""
   import jax
   from mjxsort.evaluation import max_episode_steps, scene_batch
   adapt = ""
@@ -350,12 +350,14 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
       ev.jittered_specs(specs, r, eval_config.replay_jitter_mm, eval_config.seed)
       for r in range(eval_config.replays)])
   timing = {}
+  say_compiled = lambda s: print(f"compiled in {s:.1f} s", file=sys.stderr, flush=True)  # noqa: E731
   all_traces = ev.run_episodes(env, all_specs, kind, eval_config, run, q, mask, timing=timing,
-                               on_compiled=lambda s: print(f"compiled in {s:.1f} s", flush=True))
+                               on_compiled=say_compiled)
   pushes = int(all_traces["valid"].sum())
   timing = dict(compile_s=round(timing["compile_s"], 1), run_s=round(timing["run_s"], 1), pushes=pushes,
                 episodes=len(all_traces["valid"]))
-  print(f"ran {timing['episodes']} episodes ({pushes} pushes) in {timing['run_s']:.1f} s", flush=True)
+  print(f"ran {timing['episodes']} episodes ({pushes} pushes) in {timing['run_s']:.1f} s", file=sys.stderr,
+        flush=True)
   gamma = run.agent.gamma if run else 0.99
   replay_records = [ev.episode_records(scene_list, jax.tree.map(lambda x: x[r * n:(r + 1) * n], all_traces), gamma)
                     for r in range(eval_config.replays)]

@@ -204,7 +204,9 @@ def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
   timing = replayed["timing"]
   assert (timing["episodes"], timing["pushes"]) == (4, sum(e["pushes"] for e in whole + other[0]))
   assert timing["compile_s"] >= 0 and timing["run_s"] >= 0
-  assert r.stdout.index("compiled in ") < r.stdout.index(f"ran 4 episodes ({timing['pushes']} pushes) in ")
+  # progress on stderr, after the announcement, as train.py's; the results on stdout
+  assert (r.stderr.index("2 scenes x 2 replays") < r.stderr.index("compiled in ")
+          < r.stderr.index(f"ran 4 episodes ({timing['pushes']} pushes) in "))
   assert re.search(r"Not completed: \d of 2: .*; over all 2 replays \d of 4: \d after more than 5 pushes", r.stdout)
   assert "Over 2 replays" in (tmp_path / "replayed" / "results.md").read_text()
   r = _evaluate(["--policy", "heuristic", "--scenes", str(scenes), "--out", str(tmp_path / "heuristic"),
