@@ -133,12 +133,16 @@ def pack(cache_dir: str, out_path: str, device: str, software: dict[str, str] | 
   manifest = json.dumps({"device": device, "software": software, "results": len(files)},
                         indent=1).encode()
   with tarfile.open(out_path, "w:gz") as tar:
-    info = tarfile.TarInfo(MANIFEST)
-    info.size = len(manifest)
-    tar.addfile(info, io.BytesIO(manifest))
+    _add_bytes(tar, MANIFEST, manifest)
     for name in files:
       tar.add(source / name, arcname=name)
   return len(files)
+
+
+def _add_bytes(tar: tarfile.TarFile, name: str, data: bytes) -> None:
+  info = tarfile.TarInfo(name)
+  info.size = len(data)
+  tar.addfile(info, io.BytesIO(data))
 
 
 def extend(shipped: str, new: str, out_path: str) -> int:
@@ -153,6 +157,9 @@ def extend(shipped: str, new: str, out_path: str) -> int:
   for is_new, archive in ((False, shipped), (True, new)):
     with tarfile.open(archive, "r:gz") as tar:
       manifests.append(_manifest_of(tar, pathlib.Path(archive)))
+      if is_new and manifests[0].get("software") != manifests[1].get("software"):
+        raise ValueError(f"{shipped} and {new} are of different software: "
+                         f"{manifests[0].get('software')} against {manifests[1].get('software')}")
       folders = {name.rpartition("/")[0] for name in results}
       for member in tar.getmembers():
         if member.name == MANIFEST or not member.isfile():
@@ -162,13 +169,8 @@ def extend(shipped: str, new: str, out_path: str) -> int:
         if is_new and member.name.rpartition("/")[0] not in folders:
           continue  # another card's folder
         results.setdefault(member.name, tar.extractfile(member).read())
-  if manifests[0].get("software") != manifests[1].get("software"):
-    raise ValueError(f"{shipped} and {new} are of different software: "
-                     f"{manifests[0].get('software')} against {manifests[1].get('software')}")
   manifest = json.dumps({**manifests[0], "results": len(results)}, indent=1).encode()
   with tarfile.open(out_path, "w:gz") as tar:
     for name, data in {MANIFEST: manifest, **dict(sorted(results.items()))}.items():
-      info = tarfile.TarInfo(name)
-      info.size = len(data)
-      tar.addfile(info, io.BytesIO(data))
+      _add_bytes(tar, name, data)
   return len(results)
