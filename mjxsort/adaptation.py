@@ -31,11 +31,13 @@ class Adapter:
   """init(params) -> optimiser state; step(params, opt_state, obs, action, next_obs, reward,
   terminal, changed) -> (params, opt_state) for one scene; params = (q_params, mask_params)."""
 
-  def __init__(self, agent: Agent, learning_rate, optimizer: str, gamma: float):
-    # learning_rate: a float or a traced scalar (the evaluation program takes it as an argument)
+  def __init__(self, agent: Agent, learning_rate, optimizer: str, gamma: float, mask_threshold=None):
+    # learning_rate, mask_threshold: floats or traced scalars (the evaluation program takes them as
+    # arguments); mask_threshold None: the agent's
     if optimizer not in ADAPT_OPTIMIZERS:
       raise ValueError(f"adaptation optimizer {optimizer!r}: choose one of {ADAPT_OPTIMIZERS}")
     self.agent, self.gamma = agent, gamma
+    self.mask_threshold = agent.mask_threshold if mask_threshold is None else mask_threshold
     if optimizer == "training":
       self.q_tx, self.mask_tx = q_optimizer(agent.config, learning_rate), mask_optimizer(learning_rate)
     else:
@@ -50,7 +52,7 @@ class Adapter:
     obs, next_obs, action = obs[None], next_obs[None], action[None]
     q_next = agent.q_net.apply(qp, next_obs)[0]
     if agent.config.use_mask:
-      q_next = apply_mask(q_next, agent.mask_net.apply(mp, next_obs)[0], agent.mask_threshold)
+      q_next = apply_mask(q_next, agent.mask_net.apply(mp, next_obs)[0], self.mask_threshold)
     y = jax.lax.stop_gradient(reward + self.gamma * (1.0 - terminal) * jnp.max(q_next))
     gq = jax.grad(lambda p: td_loss(agent.config, pick(agent.q_net.apply(p, obs), action)[0], y))(qp)
     updates, q_opt = self.q_tx.update(gq, q_opt, qp)

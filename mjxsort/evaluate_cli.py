@@ -7,6 +7,8 @@
   (several seeds, of one --n-seeds run or separate runs: each seed, then mean +- std over them)
   python evaluate.py --policy RUN_DIR --adapt-lr-sweep 1e-4 3e-4 1e-3   (one evaluation per test
     step, <out>/adapt-lr-<step>/, then one table; the steps share one compiled program)
+  python evaluate.py --policy RUN_DIR --mask-threshold-sweep 0.14 0.3 0.5   (the same per test-time
+    mask threshold, <out>/mask-threshold-<T>/)
   python evaluate.py --compare EVAL_A EVAL_B ...
 """
 
@@ -46,6 +48,9 @@ def build_parser():
   p.add_argument("--adapt-lr-sweep", nargs="+", type=float, metavar="LR",
                  help="evaluate once per test-time step size (checkpoints with adaptation only), each "
                       "in <out>/adapt-lr-<step>, then one table of the steps; instead of --adapt-lr")
+  p.add_argument("--mask-threshold-sweep", nargs="+", type=float, metavar="T",
+                 help="evaluate once per test-time mask threshold (checkpoints only), each in "
+                      "<out>/mask-threshold-<T>, then one table; instead of --mask-threshold")
   cli.add_dataclass_flags(p, EvalConfig, aliases={"adapt_learning_rate": ("--adapt-lr",)})
   cli.add_dataclass_flags(p, EnvConfig, prefix="env_", skip=("n_cubes", "n_cuboids"),
                           title="environment (heuristic and random policies only)")
@@ -127,8 +132,9 @@ def main(argv=None):
     seed_runs = (checkpoint.side_by_side_seed_dirs(args.policy[0]) if len(args.policy) == 1
                  else _separate_runs(args))
     out = args.out or (f"eval-{policy}" if policy in ("heuristic", "random") else os.path.join(policy, "eval"))
-    if args.adapt_lr_sweep:
-      _check_sweep(args, eval_config)
+    _check_sweep(args, eval_config)
+    if eval_config.mask_threshold is not None and any(p in ("heuristic", "random") for p in args.policy):
+      raise ValueError("--mask-threshold: the heuristic and random policies have no mask net; give run directories")
     env_flags = cli.overrides_from_args(args, EnvConfig, "env_")
     if env_flags and any(p not in ("heuristic", "random") for p in args.policy):
       # a checkpoint's environment is its run's: a flag here would be ignored, not applied
@@ -140,26 +146,29 @@ def main(argv=None):
   except (ValueError, checkpoint.CheckpointError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
-  if not args.adapt_lr_sweep:
+  sweep = _sweep_of(args)
+  if sweep is None:
     return _evaluate_policies(args, policy, seed_runs, eval_config, scene_list, out)
-  # a sweep over the test step: one evaluation per step in one process, so one compiled program
+  # a sweep: one evaluation per value in one process, so one compiled program
+  field, values = sweep
   rows = []
-  for lr in args.adapt_lr_sweep:
-    step_out = os.path.join(out, f"adapt-lr-{lr:g}")
-    code = _evaluate_policies(args, policy, seed_runs, dataclasses.replace(eval_config, adapt_learning_rate=lr),
+  for value in values:
+    step_out = os.path.join(out, f"{SWEEPS[field][1]}-{value:g}")
+    code = _evaluate_policies(args, policy, seed_runs, dataclasses.replace(eval_config, **{field: value}),
                               scene_list, step_out)
     if code:
       return code
     with open(os.path.join(step_out, "results.json")) as f:
-      rows.append((lr, step_out, json.load(f)))
-  table = _sweep_table(rows)
+      rows.append((value, step_out, json.load(f)))
+  table = _sweep_table(SWEEPS[field][2], rows)
   with open(os.path.join(out, "results.json"), "w") as f:
-    json.dump(dict(sweep=[dict(adapt_learning_rate=lr, dir=os.path.basename(d), **_sweep_fields(r))
-                          for lr, d, r in rows],
-                   policy=policy, scenes=args.scenes, adapt_optimizer=eval_config.adapt_optimizer), f, indent=1)
+    json.dump(dict(sweep=[{field: v, "dir": os.path.basename(d), **_sweep_fields(r)} for v, d, r in rows],
+                   swept=field, policy=policy, scenes=args.scenes, adapt_optimizer=eval_config.adapt_optimizer),
+              f, indent=1)
   with open(os.path.join(out, "results.md"), "w") as f:
-    f.write(f"# Test-step sweep of {policy} on {args.scenes} (--adapt-optimizer {eval_config.adapt_optimizer})\n\n{table}\n")
-  print(f"\n{table}\n\nwrote {out}/results.md and results.json (each step in its own directory)")
+    f.write(f"# {SWEEPS[field][2].capitalize()} sweep of {policy} on {args.scenes} "
+            f"(--adapt-optimizer {eval_config.adapt_optimizer})\n\n{table}\n")
+  print(f"\n{table}\n\nwrote {out}/results.md and results.json (each value in its own directory)")
   return 0
 
 
@@ -198,39 +207,73 @@ def _evaluate_policies(args, policy: str, seed_runs, eval_config, scene_list, ou
 METRICS = ("complete_pct", "gmax_mean", "change_pct", "na_mean")
 
 
+# the swept EvalConfig fields: (flag, output directory prefix, table column)
+SWEEPS = {"adapt_learning_rate": ("--adapt-lr-sweep", "adapt-lr", "test step"),
+          "mask_threshold": ("--mask-threshold-sweep", "mask-threshold", "mask threshold")}
+
+
+def _sweep_of(args):
+  """(EvalConfig field, values) of the sweep asked for, or None."""
+  if args.adapt_lr_sweep:
+    return "adapt_learning_rate", args.adapt_lr_sweep
+  if args.mask_threshold_sweep:
+    return "mask_threshold", args.mask_threshold_sweep
+  return None
+
+
 def _check_sweep(args, eval_config):
-  if args.adapt_learning_rate is not None:
-    raise ValueError("give either --adapt-lr or --adapt-lr-sweep, not both")
-  if not eval_config.adapt:
-    raise ValueError("--adapt-lr-sweep sweeps the test-time adaptation step; it cannot go with --no-adapt")
+  if args.adapt_lr_sweep and args.mask_threshold_sweep:
+    raise ValueError("give one sweep at a time: --adapt-lr-sweep or --mask-threshold-sweep")
+  sweep = _sweep_of(args)
+  if sweep is None:
+    return
+  field, values = sweep
+  flag = SWEEPS[field][0]
+  single = {"adapt_learning_rate": "--adapt-lr", "mask_threshold": "--mask-threshold"}[field]
+  if getattr(args, field) is not None:
+    raise ValueError(f"give either {single} or {flag}, not both")
   if any(p in ("heuristic", "random") for p in args.policy):
-    raise ValueError("--adapt-lr-sweep: the heuristic and random policies do not adapt; give run directories")
-  for lr in args.adapt_lr_sweep:
-    if not lr > 0:
-      raise ValueError(f"--adapt-lr-sweep: every step must be positive, got {lr:g}")
-  if len(set(args.adapt_lr_sweep)) < len(args.adapt_lr_sweep):
-    raise ValueError(f"--adapt-lr-sweep: steps repeat: {args.adapt_lr_sweep}")
+    what = "do not adapt" if field == "adapt_learning_rate" else "have no mask net"
+    raise ValueError(f"{flag}: the heuristic and random policies {what}; give run directories")
+  if field == "adapt_learning_rate":
+    if not eval_config.adapt:
+      raise ValueError("--adapt-lr-sweep sweeps the test-time adaptation step; it cannot go with --no-adapt")
+    for lr in values:
+      if not lr > 0:
+        raise ValueError(f"--adapt-lr-sweep: every step must be positive, got {lr:g}")
+  else:
+    for t in values:
+      if not 0 <= t < 1:
+        raise ValueError(f"--mask-threshold-sweep: every threshold must be in [0, 1), got {t:g}")
+  if len(set(values)) < len(values):
+    raise ValueError(f"{flag}: values repeat: {values}")
 
 
 def _sweep_fields(result: dict) -> dict:
-  """The metrics of one step: a single policy's, or the mean over seeds ("over_seeds")."""
+  """The metrics of one value: a single policy's (with its replays' mean and std), or the mean over
+  seeds ("over_seeds")."""
   if "over_seeds" in result:
-    return dict(over_seeds=result["over_seeds"])
-  return _metric_fields(result)
+    return {k: result[k] for k in ("over_seeds", "over_seeds_of_replay_means") if k in result}
+  fields = _metric_fields(result)
+  if "replays" in result:
+    fields["over_replays"] = result["replays"]["over_replays"]
+  return fields
 
 
-def _sweep_table(rows) -> str:
-  """One row per step: Complete %, G_max, Change %, N_A (mean +- std over seeds for several)."""
-  lines = ["| test step | Complete % | G_max | Change % | N_A |", "|---|---|---|---|---|"]
-  for lr, _, r in rows:
+def _sweep_table(column: str, rows) -> str:
+  """One row per swept value: Complete %, G_max, Change %, N_A; mean +- std over the seeds for
+  several, else over the replays where there are replays, else the scenes as given."""
+  lines = [f"| {column} | Complete % | G_max | Change % | N_A |", "|---|---|---|---|---|"]
+  for value, _, r in rows:
+    spread = (r.get("over_seeds_of_replay_means") or r.get("over_seeds")
+              or (r.get("replays") or {}).get("over_replays"))
     cells = []
     for k, spec in (("complete_pct", ".1f"), ("gmax_mean", ".2f"), ("change_pct", ".1f"), ("na_mean", ".1f")):
-      if "over_seeds" in r:
-        m = r["over_seeds"][k]
-        cells.append("-" if m["mean"] is None else f"{m['mean']:{spec}} +- {m['std']:{spec}}")
+      if spread is not None:
+        cells.append(_mean_std(spread, k, spec))
       else:
         cells.append("-" if r[k] is None else format(r[k], spec))
-    lines.append(f"| {lr:g} | " + " | ".join(cells) + " |")
+    lines.append(f"| {value:g} | " + " | ".join(cells) + " |")
   return "\n".join(lines)
 
 
@@ -300,6 +343,8 @@ def _announce(policy, scenes, kind, eval_config, env_config, scene_list):
   if kind == "checkpoint":
     adapt = (f", test step: {eval_config.adapt_optimizer} {eval_config.adapt_learning_rate:g}"
              if eval_config.adapt else ", no adaptation")
+    if eval_config.mask_threshold is not None:
+      adapt += f", mask threshold {eval_config.mask_threshold:g}"
   backend = jax.default_backend()
   most = max_episode_steps(env_config, max(len(s.objects) for s in scene_list))
   n_dev, per_device = scene_batch(eval_config, kind, len(scene_list) * eval_config.replays)
@@ -367,6 +412,8 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
   subsets = sorted({r["subset"] for r in records})
   per_subset = {s: ev.compute_metrics([r for r in records if r["subset"] == s]) for s in subsets}
   config_dict = run.to_dict() if run else {"env": dataclasses.asdict(env.config)}
+  if run:  # the threshold tested with, the run's where none was given
+    eval_config = dataclasses.replace(eval_config, mask_threshold=ev.mask_threshold_for(eval_config, run))
   results = dict(overall, per_subset=per_subset, policy=policy, scenes=args.scenes,
                  eval=dataclasses.asdict(eval_config), config=config_dict, machine=machine.describe(env),
                  timing=timing)
@@ -386,6 +433,8 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
     if run:
       adapt = (f", adapt: {eval_config.adapt_optimizer} step of {eval_config.adapt_learning_rate:g}"
                if eval_config.adapt else ", adapt=False")
+      if run.agent.use_mask:
+        adapt += f", mask threshold {eval_config.mask_threshold:g}"
     f.write(f"# Evaluation of {policy} on {args.scenes} ({len(records)} scenes{adapt})\n\n{table}\n{replay_line}")
   with open(os.path.join(out, "traces.json"), "w") as f:
     json.dump(records, f)

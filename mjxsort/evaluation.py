@@ -59,6 +59,10 @@ class EvalConfig:
   """Std of each object's offset in x and y in a replay, in millimetres; its turn has the std
   replay_jitter_mm / 20 mm in radians (a cube's corner moves about as far). Far below a
   heightmap pixel (6 mm at 64 x 64), but enough to part the trajectories."""
+  mask_threshold: float | None = None
+  """The test's mask threshold: pushes whose predicted change probability is below it are not
+  taken, nor the test step's target. None: the run's (ExploreConfig.mask_threshold, the thesis'
+  0.14). An argument of the compiled program, like the test step's size: a sweep compiles once."""
   scenes_at_once: int = 0
   """Scenes each device steps together (vmapped); the scene set runs in batches of this size, one
   batch after another. 0: all at once, except on a CPU with adaptation: 1 there, since a batch's
@@ -71,6 +75,8 @@ class EvalConfig:
     if self.adapt_optimizer not in ADAPT_OPTIMIZERS:
       raise ValueError(f"EvalConfig.adapt_optimizer must be one of {ADAPT_OPTIMIZERS}, "
                        f"got {self.adapt_optimizer!r}")
+    if self.mask_threshold is not None and not 0 <= self.mask_threshold < 1:
+      raise ValueError(f"EvalConfig.mask_threshold must be in [0, 1), got {self.mask_threshold}")
     if self.n_devices < 0:
       raise ValueError(f"EvalConfig.n_devices must be >= 0, got {self.n_devices}")
     if self.scenes_at_once < 0:
@@ -162,7 +168,8 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
   mesh = sharding.make_mesh(n_dev)
   specs, ids = jax.device_put((specs, ids), NamedSharding(mesh, PartitionSpec(None, sharding.SCENE_AXIS)))
   program = episode_program(env.config, kind, eval_config, run)
-  args = (specs, ids, (q_params, mask_params), jnp.float32(eval_config.adapt_learning_rate))
+  args = (specs, ids, (q_params, mask_params), jnp.float32(eval_config.adapt_learning_rate),
+          jnp.float32(mask_threshold_for(eval_config, run)))
   # compiled ahead of the call, to tell compiling from running (a minute or more each on a GPU);
   # JAX keeps the executable, so a sweep's next call with the same shapes compiles nothing
   start = time.perf_counter()
@@ -177,13 +184,22 @@ def run_episodes(env: BinSortEnv, specs, kind: str, eval_config: EvalConfig, run
   return out
 
 
+def mask_threshold_for(eval_config: EvalConfig, run: RunConfig | None) -> float:
+  """The mask threshold a checkpoint is tested with: EvalConfig.mask_threshold, else its run's."""
+  if eval_config.mask_threshold is not None:
+    return eval_config.mask_threshold
+  return run.explore.mask_threshold if run is not None else 0.0
+
+
 def episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, run: RunConfig | None = None):
   """The jitted evaluation of batches of scenes, one after another: (specs, scene_ids, (q_params,
-  mask_params), adapt_learning_rate) -> traces, specs and ids with axes (batch, scene in batch).
-  The weights and the adaptation step size are arguments, not constants of the program, so every
-  policy of one configuration (the seeds of a run) and every step size of a sweep run the same
-  compiled program (eval_config.adapt_learning_rate is unused)."""
-  return _episode_program(env_config, kind, dataclasses.replace(eval_config, adapt_learning_rate=1.0), run)
+  mask_params), adapt_learning_rate, mask_threshold) -> traces, specs and ids with axes (batch,
+  scene in batch). The weights, the adaptation step size and the mask threshold are arguments,
+  not constants of the program, so every policy of one configuration (the seeds of a run) and
+  every point of a sweep run the same compiled program (eval_config.adapt_learning_rate and
+  mask_threshold are unused)."""
+  return _episode_program(env_config, kind,
+                          dataclasses.replace(eval_config, adapt_learning_rate=1.0, mask_threshold=None), run)
 
 
 @functools.lru_cache(maxsize=8)
@@ -202,17 +218,17 @@ def _episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, 
       return policies.heuristic_action(env, state, key), jnp.zeros(())
     if kind == "random":
       return policies.random_action(env, state, key), jnp.zeros(())
-    qp, mp = params
+    (qp, mp), threshold = params
     q = agent.q_net.apply(qp, state.obs[None])[0]
     if run.agent.use_mask:
-      q = apply_mask(q, agent.mask_net.apply(mp, state.obs[None])[0], run.explore.mask_threshold)
+      q = apply_mask(q, agent.mask_net.apply(mp, state.obs[None])[0], threshold)
     # greedy over orientations (UCB with c = 0: no exploration at test time)
     a = ucb_action(q, jnp.ones(c.n_rotations), 1, 0.0)
     return a, q[a[1], a[2], a[0]]
 
-  def one_scene(spec, scene_id, params, adapt_learning_rate):
+  def one_scene(spec, scene_id, params, adapt_learning_rate, mask_threshold):
     if adapting:
-      adapter = Adapter(agent, adapt_learning_rate, eval_config.adapt_optimizer, gamma)
+      adapter = Adapter(agent, adapt_learning_rate, eval_config.adapt_optimizer, gamma, mask_threshold)
     key = jax.random.fold_in(jax.random.PRNGKey(eval_config.seed), scene_id)
     state = env.reset_to(spec)
     frames = jnp.zeros((k_frames,) + state.obs.shape, jnp.float16)
@@ -231,7 +247,7 @@ def _episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, 
     def body(carry):
       state, params, opt_state, frames, key, trace, t = carry
       key, k = jax.random.split(key)
-      action, q_pred = choose(params, state, k)
+      action, q_pred = choose((params, mask_threshold), state, k)
       nxt = env.step(state, action)
       if adapting:
         params, opt_state = adapter.step(params, opt_state, state.obs, action, nxt.obs, nxt.reward,
@@ -256,8 +272,9 @@ def _episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, 
                 steps=final.step_count, frames=frames, initial_active=state.active,
                 adapt_delta=jnp.asarray(delta, jnp.float32))
 
-  batch = jax.vmap(one_scene, in_axes=(0, 0, None, None))
-  return jax.jit(lambda specs, ids, params, lr: jax.lax.map(lambda b: batch(b[0], b[1], params, lr), (specs, ids)))
+  batch = jax.vmap(one_scene, in_axes=(0, 0, None, None, None))
+  return jax.jit(lambda specs, ids, params, lr, threshold: jax.lax.map(
+      lambda b: batch(b[0], b[1], params, lr, threshold), (specs, ids)))
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:

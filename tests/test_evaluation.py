@@ -320,11 +320,20 @@ def test_step_sweep_flags_are_checked(tmp_path, tiny_checkpoint, capsys):
       (["--adapt-lr-sweep", "1e-4", "--adapt-lr", "1e-3"], "either --adapt-lr or --adapt-lr-sweep"),
       (["--adapt-lr-sweep", "1e-4", "--no-adapt"], "cannot go with --no-adapt"),
       (["--adapt-lr-sweep", "1e-3", "0"], "every step must be positive"),
-      (["--adapt-lr-sweep", "1e-3", "1e-3"], "steps repeat")):
+      (["--adapt-lr-sweep", "1e-3", "1e-3"], "values repeat")):
     assert evaluate_cli.main([*base, *extra]) == 2, extra
     assert message in capsys.readouterr().err, extra
   assert evaluate_cli.main(["--policy", "heuristic", "--adapt-lr-sweep", "1e-4", "--out", str(tmp_path / "h")]) == 2
   assert "do not adapt" in capsys.readouterr().err
+  for extra, message in (
+      (["--mask-threshold-sweep", "0.3", "--mask-threshold", "0.5"], "either --mask-threshold or --mask-threshold-sweep"),
+      (["--mask-threshold-sweep", "0.3", "1"], "every threshold must be in [0, 1)"),
+      (["--mask-threshold-sweep", "0.3", "--adapt-lr-sweep", "1e-4"], "one sweep at a time"),
+      (["--mask-threshold", "-0.1"], "mask_threshold must be in [0, 1)")):
+    assert evaluate_cli.main([*base, *extra]) == 2, extra
+    assert message in capsys.readouterr().err, extra
+  assert evaluate_cli.main(["--policy", "random", "--mask-threshold", "0.3", "--out", str(tmp_path / "h")]) == 2
+  assert "have no mask net" in capsys.readouterr().err
   assert not (tmp_path / "e").exists() and not (tmp_path / "h").exists()
 
 
@@ -481,15 +490,69 @@ def test_policies_of_one_configuration_run_one_compiled_program(tiny_checkpoint)
   # the program's layout: (batch, scene in batch); without adaptation both scenes in one batch
   specs_in, ids = jax.tree.map(lambda x: np.asarray(x)[None], specs), np.arange(2)[None]
   # the weights are arguments of the program, not constants baked into it
-  lr = np.float32(1e-4)
-  assert (program.lower(specs_in, ids, (q, mask), lr).as_text()
-          == program.lower(specs_in, ids, (other_q, mask), lr).as_text())
+  lr, threshold = np.float32(1e-4), np.float32(0.14)
+  assert (program.lower(specs_in, ids, (q, mask), lr, threshold).as_text()
+          == program.lower(specs_in, ids, (other_q, mask), lr, np.float32(0.5)).as_text())
   a = ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, q, mask)
   b, compiles = _backend_compiles(lambda: ev.run_episodes(
       env, specs, "checkpoint", EvalConfig(adapt=False), run, other_q, mask))
   assert ev.episode_program(env.config, "checkpoint", EvalConfig(adapt=False), run) is program
   assert compiles == 0  # compiled once for both policies
   assert not np.array_equal(a["action"], b["action"])  # and each ran with its own weights
+
+
+@SMALL_RUN_PROGRAMS
+def test_test_time_mask_threshold_picks_the_best_push_left_open(tmp_path, tiny_checkpoint, capsys):
+  from mjxsort.dqn import Agent
+  run, q, mask = ev.load_run(str(tiny_checkpoint))
+  scene_list = [sc.Scene(f"s{i}", (sc.SceneObject("cube", 0.02 * i, 0.05), sc.SceneObject("cuboid", 0.0, -0.05, 0.5)))
+                for i in range(2)]
+  env = ev.env_for_scenes(run.env, scene_list)
+  specs = sc.batch_specs(scene_list, env.config)
+  agent = Agent(run.agent, run.net, env.config.n_rotations)
+  # by hand: each scene's first observation, its Q-map and change probabilities (H, W, rotations)
+  first = []
+  for i in range(2):
+    obs = env.reset_to(jax.tree.map(lambda x: x[i], specs)).obs[None]
+    first.append((np.asarray(agent.q_net.apply(q, obs)[0]),
+                  np.asarray(jax.nn.sigmoid(agent.mask_net.apply(mask, obs)[0]))))
+
+  def best_open(q_map, prob, t):  # (rotation, row, column) of the best push with prob >= t
+    y, x, r = np.unravel_index(np.argmax(np.where(prob >= t, q_map, -np.inf)), q_map.shape)
+    return [int(r), int(y), int(x)]
+  # a threshold just above the change probability of scene 0's unmasked best: that push is shut
+  q0, p0 = first[0]
+  shut = float(p0[np.unravel_index(np.argmax(q0), q0.shape)]) + 1e-4
+  assert (p0 >= shut + 1e-4).any() and best_open(q0, p0, shut) != best_open(q0, p0, 0.0)
+  thresholds = (0.0, shut, run.explore.mask_threshold)
+  # the threshold is an argument of the program: one compiled program for every threshold
+  ev.run_episodes(env, specs, "checkpoint", EvalConfig(adapt=False), run, q, mask)
+  for t in thresholds:
+    out, compiles = _backend_compiles(lambda: ev.run_episodes(
+        env, specs, "checkpoint", EvalConfig(adapt=False, mask_threshold=t), run, q, mask))
+    assert compiles == 0, t
+    for i, (q_map, prob) in enumerate(first):
+      margin = np.abs(prob - t) > 1e-5  # no push within rounding of the threshold
+      if margin.all():
+        assert out["action"][i, 0].tolist() == best_open(q_map, prob, t), (t, i)
+  # the CLI's sweep: a directory per threshold, the threshold in its results, one table
+  scene_file = tmp_path / "two.json"
+  scene_file.write_text(json.dumps(sc.scenes_to_doc(scene_list)))
+  code, err = _evaluate_here(capsys, ["--policy", str(tiny_checkpoint), "--scenes", str(scene_file), "--no-adapt",
+                                      "--plot-episodes", "0", "--out", str(tmp_path / "e"),
+                                      "--mask-threshold-sweep", "0", f"{shut:.6f}"])
+  assert code == 0, err
+  sweep = json.loads((tmp_path / "e" / "results.json").read_text())
+  assert sweep["swept"] == "mask_threshold" and [row["mask_threshold"] for row in sweep["sweep"]] == [0.0, float(f"{shut:.6f}")]
+  step = json.loads((tmp_path / "e" / f"mask-threshold-{float(f'{shut:.6f}'):g}" / "traces.json").read_text())
+  assert step[0]["actions"][0] == best_open(q0, p0, float(f"{shut:.6f}"))
+  assert "| mask threshold |" in (tmp_path / "e" / "results.md").read_text()
+  # without one, the run's threshold is recorded
+  code, err = _evaluate_here(capsys, ["--policy", str(tiny_checkpoint), "--scenes", str(scene_file), "--no-adapt",
+                                      "--plot-episodes", "0", "--out", str(tmp_path / "d")])
+  assert code == 0, err
+  recorded = json.loads((tmp_path / "d" / "results.json").read_text())["eval"]["mask_threshold"]
+  assert recorded == run.explore.mask_threshold
 
 
 def test_shipped_checkpoint_loads_and_gives_q_maps():
