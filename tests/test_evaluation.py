@@ -463,6 +463,21 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
   assert r.returncode == 2 and "must all be run directories" in r.stderr
 
 
+def test_sweep_table_shows_the_spread_over_replays_or_seeds():
+  from mjxsort.evaluate_cli import _sweep_table
+  single = dict(complete_pct=87.5, gmax_mean=4.45, change_pct=88.0, na_mean=32.4)
+  replayed = dict(single, replays=dict(over_replays={
+      "complete_pct": dict(mean=93.75, std=2.165), "gmax_mean": dict(mean=4.625, std=0.053),
+      "change_pct": dict(mean=92.85, std=1.92), "na_mean": dict(mean=37.14, std=1.33)}))
+  seeds = dict(over_seeds={k: dict(mean=50.0, std=10.0) for k in ("complete_pct", "gmax_mean", "change_pct")}
+               | {"na_mean": dict(mean=None, std=None)})
+  lines = _sweep_table("mask threshold", [(0.14, "a", single), (0.5, "b", replayed), (0.3, "c", seeds)]).splitlines()
+  assert lines[0] == "| mask threshold | Complete % | G_max | Change % | N_A |"
+  assert lines[2] == "| 0.14 | 87.5 | 4.45 | 88.0 | 32.4 |"  # the scenes as given
+  assert lines[3] == "| 0.5 | 93.8 +- 2.2 | 4.62 +- 0.05 | 92.8 +- 1.9 | 37.1 +- 1.3 |"  # the replays' mean
+  assert lines[4] == "| 0.3 | 50.0 +- 10.0 | 50.00 +- 10.00 | 50.0 +- 10.0 | - |"  # over seeds
+
+
 def test_several_policies_are_named_by_the_shortest_path_ending_that_tells_them_apart():
   from mjxsort import evaluate_cli
   # two seeds' snapshots of one stage share their last name: the seed directory tells them apart
