@@ -425,7 +425,9 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
     replay_line = "\n" + _replays_line(eval_config, per_replay, summary) + "\n"
   name = os.path.basename(os.path.normpath(policy))
   table = ev.results_table([(name, overall)] + [(f"  {s}", m) for s, m in per_subset.items()])
-  table += "\n\n" + _ended_line(replay_records, env.config.max_no_change)
+  everything = [r for rs in replay_records for r in rs]
+  results["stuck"] = stuck = ev.stuck_summary(everything, env.config)
+  table += "\n\n" + _ended_line(replay_records, env.config.max_no_change) + _stuck_line(stuck)
   with open(os.path.join(out, "results.json"), "w") as f:
     json.dump(results, f, indent=1)
   with open(os.path.join(out, "results.md"), "w") as f:
@@ -442,6 +444,7 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
     with open(os.path.join(out, "replay_traces.json"), "w") as f:
       json.dump(replay_records[1:], f)  # replay r's episodes at index r - 1
   _pictures(out, env, scene_list, records, traces, args.plot_episodes)
+  _stuck_picture(out, env.config, everything)
   if args.video:
     _videos(out, env, scene_list, traces, args.plot_episodes)
   print(table + replay_line)
@@ -461,6 +464,16 @@ def _ended_line(replay_records, max_no_change: int) -> str:
   if len(replay_records) > 1:
     line += f"; over all {len(replay_records)} replays {counts([r for rs in replay_records for r in rs])}"
   return line + "."
+
+
+def _stuck_line(stuck: dict) -> str:
+  if not stuck["pushes"]:
+    return ""
+  share = lambda v: "-" if v is None else f"{100 * v:.0f} %"  # noqa: E731
+  return (f" Of the pushes that closed the {stuck['episodes']} no-change truncations, "
+          f"{share(stuck['near_edge_share'])} started within {100 * stuck['edge_m']:g} cm of the "
+          f"workspace's edge (of all pushes in completed episodes: {share(stuck['completed_near_edge_share'])}); "
+          "where they started: stuck_pushes.png.")
 
 
 def _replays_line(eval_config, per_replay, summary) -> str:
@@ -493,6 +506,20 @@ def _pictures(out, env, scene_list, records, traces, n_plot):
                        f"{r['scene']}: predicted vs true discounted return")
     plots.save_strip(os.path.join(out, f"strip_{i:02d}.png"), c, traces["frames"][i][:k].astype(np.float32),
                      r["actions"][:k])
+
+
+def _stuck_picture(out, config, records):
+  """Start pixels of the pushes that closed the no-change truncations (all replays), if any."""
+  from mjxsort import evaluation as ev, plots
+  stuck = ev.stuck_pushes(records, config.max_no_change)
+  if not stuck:
+    return
+  counts = np.zeros((config.heightmap_size, config.heightmap_size))
+  for a in stuck:
+    counts[a[1], a[2]] += 1
+  plots.save_action_heatmap(os.path.join(out, "stuck_pushes.png"), counts,
+                            f"pushes closing the {sum(r['ended_by'] == 'no_change' for r in records)} "
+                            "no-change truncations")
 
 
 def _videos(out, env, scene_list, traces, n_plot):

@@ -342,6 +342,34 @@ def episode_records(scene_list, traces, gamma: float) -> list[dict]:
   return records
 
 
+def stuck_pushes(records: list[dict], max_no_change: int) -> list[list[int]]:
+  """The pushes ([rotation, row, column]) that ended every episode the no-change rule truncated:
+  each such episode's last max_no_change + 1 pushes, none of which changed the scene."""
+  return [a for r in records if r.get("ended_by") == "no_change" for a in r["actions"][-(max_no_change + 1):]]
+
+
+def near_edge_share(actions, size: int, pixels: int) -> float | None:
+  """Share of pushes starting within `pixels` of the heightmap's edge (the walls); None for none."""
+  if not actions:
+    return None
+  rows, cols = np.asarray(actions)[:, 1], np.asarray(actions)[:, 2]
+  edge = np.minimum(np.minimum(rows, cols), np.minimum(size - 1 - rows, size - 1 - cols))
+  return float(np.mean(edge < pixels))
+
+
+def stuck_summary(records: list[dict], config: EnvConfig, edge_m: float = 0.03) -> dict:
+  """Where the no-change truncations happen: their closing pushes (stuck_pushes) against every
+  push of the completed episodes, as the share starting within edge_m of the workspace's edge.
+  (checkpoints/best: 52 % of its stuck pushes against 20 %, docs/RESULTS.md.)"""
+  size = config.heightmap_size
+  pixels = max(1, round(edge_m / config.workspace_size * size))
+  stuck = stuck_pushes(records, config.max_no_change)
+  done = [a for r in records if r["completed"] for a in r["actions"]]
+  return dict(episodes=sum(r.get("ended_by") == "no_change" for r in records), pushes=len(stuck),
+              edge_m=edge_m, near_edge_share=near_edge_share(stuck, size, pixels),
+              completed_near_edge_share=near_edge_share(done, size, pixels))
+
+
 def results_table(rows: list[tuple[str, dict]], extra_cols=()) -> str:
   head = ["Model", *[c for c, _ in extra_cols], "Complete %", "95 % CI", "G_max mean", "G_max std",
           "Change %", "N_A mean", "N_A std"]

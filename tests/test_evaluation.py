@@ -463,6 +463,21 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
   assert r.returncode == 2 and "must all be run directories" in r.stderr
 
 
+def test_stuck_pushes_are_the_closing_no_change_run_and_their_share_near_the_walls():
+  from mjxsort.env.config import EnvConfig
+  config = EnvConfig(heightmap_size=40, max_no_change=2)  # 1 px = 1 cm: 3 cm is 3 px
+  records = [
+      dict(completed=False, ended_by="no_change", actions=[[0, 20, 20], [1, 0, 5], [2, 39, 10], [3, 20, 37]]),
+      dict(completed=False, ended_by="push_limit", actions=[[0, 1, 1]] * 5),
+      dict(completed=True, ended_by="goal", actions=[[0, 20, 20], [0, 2, 20], [0, 10, 10], [0, 30, 30]])]
+  # the last max_no_change + 1 = 3 pushes of the truncated episode only
+  assert ev.stuck_pushes(records, 2) == [[1, 0, 5], [2, 39, 10], [3, 20, 37]]
+  s = ev.stuck_summary(records, config)
+  # edge distances 0, 0, 2 px (all < 3); the completed episode's 20, 2, 10, 9 (one of four)
+  assert s == dict(episodes=1, pushes=3, edge_m=0.03, near_edge_share=1.0, completed_near_edge_share=0.25)
+  assert ev.stuck_summary(records[1:], config)["near_edge_share"] is None
+
+
 def test_sweep_table_shows_the_spread_over_replays_or_seeds():
   from mjxsort.evaluate_cli import _sweep_table
   single = dict(complete_pct=87.5, gmax_mean=4.45, change_pct=88.0, na_mean=32.4)
