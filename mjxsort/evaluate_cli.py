@@ -382,6 +382,8 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
       kind = "checkpoint"
       run, q, mask = ev.load_run(policy)
       base_env = run.env
+      if eval_config.mask_threshold is not None and not run.agent.use_mask:
+        raise ValueError(f"--mask-threshold: {policy} was trained without a mask net (agent.use_mask false)")
     env = ev.env_for_scenes(base_env, scene_list)
     specs = sc.batch_specs(scene_list, env.config)
   except (ValueError, checkpoint.CheckpointError) as e:

@@ -334,6 +334,15 @@ def test_step_sweep_flags_are_checked(tmp_path, tiny_checkpoint, capsys):
     assert message in capsys.readouterr().err, extra
   assert evaluate_cli.main(["--policy", "random", "--mask-threshold", "0.3", "--out", str(tmp_path / "h")]) == 2
   assert "have no mask net" in capsys.readouterr().err
+  unmasked = tmp_path / "unmasked"  # the same weights, a run trained without the mask net
+  unmasked.mkdir()
+  cfg = json.loads((tiny_checkpoint / "config.json").read_text())
+  cfg["agent"]["use_mask"] = False
+  (unmasked / "config.json").write_text(json.dumps(cfg))
+  (unmasked / "policy.npz").write_bytes((tiny_checkpoint / "policy.npz").read_bytes())
+  assert evaluate_cli.main(["--policy", str(unmasked), "--mask-threshold", "0.3", "--out", str(tmp_path / "u")]) == 2
+  assert "trained without a mask net" in capsys.readouterr().err
+  assert not (tmp_path / "u").exists()
   assert not (tmp_path / "e").exists() and not (tmp_path / "h").exists()
 
 
