@@ -23,7 +23,7 @@ reset = jax.jit(env.reset_to)
 prob_fn = jax.jit(lambda obs: jax.nn.sigmoid(agent.mask_net.apply(mask, obs[None])[0]))
 observe = jax.jit(lambda data: env._observe(data))
 rng = np.random.default_rng(0)
-rows = []
+rows, heightmaps = [], {}
 n_per = int(sys.argv[2])
 for k, i in enumerate(ids):
   if not traces["stuck"][k]:
@@ -36,13 +36,17 @@ for k, i in enumerate(ids):
   # the episode's other state fields at that step don't change a push's physics or its change flag
   state = state.replace(data=data, obs=obs, geom_map=geom_map)
   p = np.asarray(prob_fn(obs))
+  heightmaps[all_scenes[i].name] = np.asarray(obs)
   H, W, R = p.shape
   yy, xx, rr = np.meshgrid(np.arange(H), np.arange(W), np.arange(R), indexing="ij")
   edge = np.minimum(np.minimum(yy, xx), np.minimum(H - 1 - yy, W - 1 - xx)) < edge_px
   open_ = p >= run.explore.mask_threshold
   closing = [tuple(a) for a in traces["action"][k][t_start:n].tolist()]
   acts = list(closing)
-  for region in (edge & open_, ~edge & open_):
+  regions = [edge & open_, ~edge & open_]
+  if len(sys.argv) > 4 and sys.argv[4] == "shut":  # and the pushes the mask shuts
+    regions += [edge & ~open_, ~edge & ~open_]
+  for region in regions:
     idx = np.flatnonzero(region)
     pick = rng.choice(idx, size=min(n_per, idx.size), replace=False)
     acts += [(int(rr.flat[j]), int(yy.flat[j]), int(xx.flat[j])) for j in pick]
@@ -50,16 +54,21 @@ for k, i in enumerate(ids):
   for j, ((r_, y_, x_), ch) in enumerate(zip(acts, changed)):
     d = min(y_, x_, H - 1 - y_, W - 1 - x_)
     rows.append(dict(scene=all_scenes[i].name, closing=j < len(closing), edge_px=d, near_edge=bool(d < edge_px),
+                     open=bool(p[y_, x_, r_] >= run.explore.mask_threshold),
                      p=float(p[y_, x_, r_]), changed=bool(ch), action=[r_, y_, x_]))
   print(f"{all_scenes[i].name}: stuck after {n} pushes; closing pushes {closing}, p "
         f"{[round(float(p[a[1], a[2], a[0]]), 2) for a in closing]}, changed now {changed[:len(closing)].tolist()}; "
         f"open near edge {int((edge & open_).sum())}, elsewhere {int((~edge & open_).sum())}", flush=True)
 json.dump(rows, open(sys.argv[3], "w"))
-for label, sel in (("near edge", lambda r: r["near_edge"] and not r["closing"]), ("elsewhere", lambda r: not r["near_edge"] and not r["closing"])):
+np.savez_compressed(sys.argv[3].replace(".json", "_heightmaps.npz"), **heightmaps)
+for label, sel in (("near edge, open", lambda r: r["near_edge"] and r["open"] and not r["closing"]),
+                   ("elsewhere, open", lambda r: not r["near_edge"] and r["open"] and not r["closing"]),
+                   ("near edge, shut", lambda r: r["near_edge"] and not r["open"] and not r["closing"]),
+                   ("elsewhere, shut", lambda r: not r["near_edge"] and not r["open"] and not r["closing"])):
   s = [r for r in rows if sel(r)]
   if not s: continue
   ps = np.array([r["p"] for r in s]); ch = np.array([r["changed"] for r in s])
   print(label, len(s), "mean p %.3f changed %.3f" % (ps.mean(), ch.mean()))
-  for lo, hi in ((0.14, 0.3), (0.3, 0.5), (0.5, 0.8), (0.8, 1.01)):
+  for lo, hi in ((0.0, 0.14), (0.14, 0.3), (0.3, 0.5), (0.5, 0.8), (0.8, 1.01)):
     m = (ps >= lo) & (ps < hi)
     if m.any(): print(f"  p in [{lo},{hi}): n {m.sum()}, mean p {ps[m].mean():.3f}, changed {ch[m].mean():.3f}")
