@@ -207,9 +207,9 @@ def _evaluate_policies(args, policy: str, seed_runs, eval_config, scene_list, ou
 METRICS = ("complete_pct", "gmax_mean", "change_pct", "na_mean")
 
 
-# the swept EvalConfig fields: (flag, output directory prefix, table column)
-SWEEPS = {"adapt_learning_rate": ("--adapt-lr-sweep", "adapt-lr", "test step"),
-          "mask_threshold": ("--mask-threshold-sweep", "mask-threshold", "mask threshold")}
+# the swept EvalConfig fields: (sweep flag, output directory prefix, table column, single-value flag)
+SWEEPS = {"adapt_learning_rate": ("--adapt-lr-sweep", "adapt-lr", "test step", "--adapt-lr"),
+          "mask_threshold": ("--mask-threshold-sweep", "mask-threshold", "mask threshold", "--mask-threshold")}
 
 
 def _sweep_of(args):
@@ -228,8 +228,7 @@ def _check_sweep(args, eval_config):
   if sweep is None:
     return
   field, values = sweep
-  flag = SWEEPS[field][0]
-  single = {"adapt_learning_rate": "--adapt-lr", "mask_threshold": "--mask-threshold"}[field]
+  flag, single = SWEEPS[field][0], SWEEPS[field][3]
   if getattr(args, field) is not None:
     raise ValueError(f"give either {single} or {flag}, not both")
   if any(p in ("heuristic", "random") for p in args.policy):
@@ -446,7 +445,7 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
     with open(os.path.join(out, "replay_traces.json"), "w") as f:
       json.dump(replay_records[1:], f)  # replay r's episodes at index r - 1
   _pictures(out, env, scene_list, records, traces, args.plot_episodes)
-  _stuck_picture(out, env.config, everything)
+  _stuck_picture(out, env.config, everything, stuck["episodes"])
   if args.video:
     _videos(out, env, scene_list, traces, args.plot_episodes)
   print(table + replay_line)
@@ -457,11 +456,11 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
 
 def _ended_line(replay_records, max_no_change: int) -> str:
   """How the uncompleted episodes ended, over the scenes as given and, with replays, over all."""
+  from mjxsort import evaluation as ev
   def counts(records):
-    failed = [r for r in records if not r["completed"]]
-    stuck = sum(r["ended_by"] == "no_change" for r in failed)
-    return (f"{len(failed)} of {len(records)}: {stuck} after more than {max_no_change} pushes in a "
-            f"row without change, {len(failed) - stuck} at the push limit")
+    ended = ev.ended_by_counts(records)
+    return (f"{len(records) - ended['goal']} of {len(records)}: {ended['no_change']} after more than "
+            f"{max_no_change} pushes in a row without change, {ended['push_limit']} at the push limit")
   line = f"Not completed: {counts(replay_records[0])}"
   if len(replay_records) > 1:
     line += f"; over all {len(replay_records)} replays {counts([r for rs in replay_records for r in rs])}"
@@ -510,8 +509,8 @@ def _pictures(out, env, scene_list, records, traces, n_plot):
                      r["actions"][:k])
 
 
-def _stuck_picture(out, config, records):
-  """Start pixels of the pushes that closed the no-change truncations (all replays), if any."""
+def _stuck_picture(out, config, records, n_stuck: int):
+  """Start pixels of the pushes that closed the n_stuck no-change truncations (all replays), if any."""
   from mjxsort import evaluation as ev, plots
   stuck = ev.stuck_pushes(records, config.max_no_change)
   if not stuck:
@@ -520,8 +519,7 @@ def _stuck_picture(out, config, records):
   for a in stuck:
     counts[a[1], a[2]] += 1
   plots.save_action_heatmap(os.path.join(out, "stuck_pushes.png"), counts,
-                            f"pushes closing the {sum(r['ended_by'] == 'no_change' for r in records)} "
-                            "no-change truncations")
+                            f"pushes closing the {n_stuck} no-change truncations")
 
 
 def _videos(out, env, scene_list, traces, n_plot):

@@ -213,15 +213,15 @@ def _episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, 
   adapting = kind == "checkpoint" and eval_config.adapt
   k_frames = eval_config.strip_frames
 
-  def choose(params, state, key):
+  def choose(params, mask_threshold, state, key):
     if kind == "heuristic":
       return policies.heuristic_action(env, state, key), jnp.zeros(())
     if kind == "random":
       return policies.random_action(env, state, key), jnp.zeros(())
-    (qp, mp), threshold = params
+    qp, mp = params
     q = agent.q_net.apply(qp, state.obs[None])[0]
     if run.agent.use_mask:
-      q = apply_mask(q, agent.mask_net.apply(mp, state.obs[None])[0], threshold)
+      q = apply_mask(q, agent.mask_net.apply(mp, state.obs[None])[0], mask_threshold)
     # greedy over orientations (UCB with c = 0: no exploration at test time)
     a = ucb_action(q, jnp.ones(c.n_rotations), 1, 0.0)
     return a, q[a[1], a[2], a[0]]
@@ -247,7 +247,7 @@ def _episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, 
     def body(carry):
       state, params, opt_state, frames, key, trace, t = carry
       key, k = jax.random.split(key)
-      action, q_pred = choose((params, mask_threshold), state, k)
+      action, q_pred = choose(params, mask_threshold, state, k)
       nxt = env.step(state, action)
       if adapting:
         params, opt_state = adapter.step(params, opt_state, state.obs, action, nxt.obs, nxt.reward,
@@ -313,13 +313,18 @@ def compute_metrics(episodes: list[dict]) -> dict:
   na = pushes[completed]
   reasons = {}
   if all("ended_by" in e for e in episodes):
-    reasons = dict(ended_by={r: sum(e["ended_by"] == r for e in episodes) for r in ("goal", "no_change", "push_limit")})
+    reasons = dict(ended_by=ended_by_counts(episodes))
   return dict(n_scenes=len(episodes), complete_pct=100.0 * completed.mean(), **reasons,
               complete_ci95=wilson_interval_pct(int(completed.sum()), len(episodes)),
               gmax_mean=float(gmax.mean()), gmax_std=float(gmax.std()),
               change_pct=100.0 * float(changes.sum() / max(pushes.sum(), 1.0)),
               na_mean=float(na.mean()) if na.size else None,
               na_std=float(na.std()) if na.size else None)
+
+
+def ended_by_counts(records: list[dict]) -> dict[str, int]:
+  """Episodes per way of ending ("goal", "no_change", "push_limit"; episode_records' ended_by)."""
+  return {reason: sum(r["ended_by"] == reason for r in records) for reason in ("goal", "no_change", "push_limit")}
 
 
 def episode_records(scene_list, traces, gamma: float) -> list[dict]:
@@ -345,7 +350,7 @@ def episode_records(scene_list, traces, gamma: float) -> list[dict]:
 def stuck_pushes(records: list[dict], max_no_change: int) -> list[list[int]]:
   """The pushes ([rotation, row, column]) that ended every episode the no-change rule truncated:
   each such episode's last max_no_change + 1 pushes, none of which changed the scene."""
-  return [a for r in records if r.get("ended_by") == "no_change" for a in r["actions"][-(max_no_change + 1):]]
+  return [a for r in records if r["ended_by"] == "no_change" for a in r["actions"][-(max_no_change + 1):]]
 
 
 def near_edge_share(actions, size: int, pixels: int) -> float | None:
@@ -365,7 +370,7 @@ def stuck_summary(records: list[dict], config: EnvConfig, edge_m: float = 0.03) 
   pixels = max(1, round(edge_m / config.workspace_size * size))
   stuck = stuck_pushes(records, config.max_no_change)
   done = [a for r in records if r["completed"] for a in r["actions"]]
-  return dict(episodes=sum(r.get("ended_by") == "no_change" for r in records), pushes=len(stuck),
+  return dict(episodes=ended_by_counts(records)["no_change"], pushes=len(stuck),
               edge_m=edge_m, near_edge_share=near_edge_share(stuck, size, pixels),
               completed_near_edge_share=near_edge_share(done, size, pixels))
 
