@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # All GPU figures of docs/PERFORMANCE.md, in parts of under 10 minutes each on one H100/H200.
-# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g|r -> one JSONL file per bench (+ the heuristic's results)
+# Usage: bash bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|w|k|m|l|x|g|r -> one JSONL file per bench (+ the heuristic's results)
 #   a: environment, bf16 learner and acting, heuristic on the protocol; b: fp32 learner, training step;
 #   c: the 64 x 64 variant (learner alone and 3 vmapped seeds, acting, environment), heuristic at 224;
 #   p: profiles of the `fast` preset: its update alone (per kernel) and its whole training step
@@ -16,6 +16,13 @@
 #   o: the `fast` update (batch 32) with optax's per-array optimisers (as it is) and with both
 #      optimisers on one flat parameter vector (AgentConfig.flatten_optimizer), each in its own
 #      process and profiled (device operations and busy time per update)
+#   w: the `fast` update (batch 32) and acting for 16 scenes with the nets' convolutions as cuDNN
+#      convolutions (none: as it is), their 1x1 ones as matrix products (pointwise: 53 of each
+#      forward's 80) and all of them (all; NetConfig.conv_as_matmul), which XLA can keep inside
+#      its command buffers where a cuDNN call splits them; each in its own process and profiled
+#      (device operations, busy time and span per update). W_VARIANTS: which (all three, ~3 x
+#      200 s on a warm card). Part g's VARIANTS=pointwise / matmul_all is the same in the
+#      training chunk
 #   k: the `fast` chunk's cold compile, traced (where the compiler's host time goes), as it is, with
 #      --pad-acting (acting with the update's convolution shapes), with that and
 #      --joint-next-forward, and with both under XLA's autotuning level 2 (timing on initialised
@@ -43,8 +50,10 @@
 #      only the shipped autotuning results, one process after the other, 200 iterations): as it
 #      is (on a GPU both optimisers on one flat vector, AgentConfig.flatten_optimizer's default),
 #      per array (--no-flatten-optimizer), and as it is with XLA's code generation on one thread
-#      per core (--xla_gpu_force_compilation_parallelism); compile_s and each 100-iteration
-#      chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its metrics.jsonl). Each may take ~250 s
+#      per core (--xla_gpu_force_compilation_parallelism); VARIANTS=pointwise and matmul_all
+#      (not among the default three): as it is with --conv-as-matmul pointwise / all (part w);
+#      compile_s and each 100-iteration chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its
+#      metrics.jsonl). Each may take ~250 s
 #      where no autotuning results are shipped for the card: give the part one variant per command
 #      there. PACK_AUTOTUNE=1 packs each variant's results as OUT_DIR/autotune_<variant>.tar.gz
 #      (bench/xla_autotune_pack.py), to ship them. G_LIMIT_S: each process's limit (290 s).
@@ -71,9 +80,9 @@
 # (mjxsort.cli.set_gpu_autotune_level; MJXSORT_GPU_AUTOTUNE_LEVEL=4 for XLA's own), but part k's
 # variants, which name their level.
 set -u
-out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g|r}
-part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|k|m|l|x|g|r}
-case "$part" in a|b|c|p|q|t|n|o|k|m|l|x|g|r) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|o|k|m|l|x|g|r)" >&2; exit 2 ;; esac
+out=${1:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|w|k|m|l|x|g|r}
+part=${2:?usage: bench/gpu_suite.sh OUT_DIR a|b|c|p|q|t|n|o|w|k|m|l|x|g|r}
+case "$part" in a|b|c|p|q|t|n|o|w|k|m|l|x|g|r) ;; *) echo "bench/gpu_suite.sh: unknown part '$part' (a|b|c|p|q|t|n|o|w|k|m|l|x|g|r)" >&2; exit 2 ;; esac
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 run() {  # run LIMIT_S NAME CMD...: a bench that overruns its limit is stopped, the rest still run
@@ -150,6 +159,8 @@ if [ "$part" = g ]; then
   for v in ${VARIANTS:-as_is tree force_parallelism}; do
     flags=(); xla=${XLA_FLAGS:-}
     [ $v = tree ] && flags=(--no-flatten-optimizer)
+    [ $v = pointwise ] && flags=(--conv-as-matmul pointwise)
+    [ $v = matmul_all ] && flags=(--conv-as-matmul all)
     [ $v = force_parallelism ] && xla="$xla --xla_gpu_force_compilation_parallelism=$(nproc)"
     rm -rf "/tmp/cache-$v" "/tmp/run-$v"
     echo "== train_$v" >&2
@@ -217,6 +228,13 @@ if [ "$part" = o ]; then
   for v in tree flat; do
     run 270 learner_64_b32_$v python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 --act "" \
       --optimizer $v --profile /tmp/profile-learner-64-$v
+  done
+  exit 0
+fi
+if [ "$part" = w ]; then
+  for v in ${W_VARIANTS:-none pointwise all}; do
+    run 270 learner_64_b32_conv_as_matmul_$v python3 bench/learner_speed.py --size 64 --batches 32 --dtypes bfloat16 \
+      --act 16 --conv-as-matmul $v --profile /tmp/profile-learner-64-conv-as-matmul-$v
   done
   exit 0
 fi

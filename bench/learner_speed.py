@@ -3,7 +3,7 @@ mask fwd on s', mask fwd+bwd on s) per batch size and dtype, and greedy acting f
 
   python bench/learner_speed.py [--batches 15,64,256] [--dtypes float32,bfloat16] [--act 1024]
       [--norm fused,flax] [--size 224] [--seeds 1,3] [--next-forward separate,joint] [--profile DIR]
-      [--profile-compile DIR] [--optimizer auto|tree,flat]
+      [--profile-compile DIR] [--optimizer auto|tree,flat] [--conv-as-matmul none,pointwise,all]
 
 --seeds S vmaps the update over S independent learners (as `train.py --n-seeds S` does), each with
 its own batch: the figure is the time of all S updates together.
@@ -13,6 +13,10 @@ activations, autodiff backward), the implementation the hand-written norm replac
 
 --next-forward joint times the update with AgentConfig.joint_next_forward (each net run once on
 concat(s, s') instead of once on each).
+
+--conv-as-matmul pointwise / all times the nets with NetConfig.conv_as_matmul (their 1x1 / all
+convolutions as matrix products over channels, the same parameters); none, the default, keeps
+cuDNN's convolutions.
 
 --profile-compile DIR traces the first configuration's compilation and prints where the compiler's
 host time goes (its passes, autotuning, code generation; bench/profile_summary.py).
@@ -60,6 +64,9 @@ def main():
   p.add_argument("--next-forward", default="separate", help="separate and/or joint (AgentConfig.joint_next_forward)")
   p.add_argument("--optimizer", default="auto",
                  help="auto (train.py's: flat on a GPU), tree and/or flat (AgentConfig.flatten_optimizer)")
+  p.add_argument("--conv-as-matmul", default="none",
+                 help="none, pointwise and/or all: which of the nets' convolutions run as products "
+                      "(NetConfig.conv_as_matmul)")
   p.add_argument("--profile", default="", metavar="DIR",
                  help="also trace 5 updates of the first configuration into DIR (jax.profiler, Perfetto "
                       "trace) and print where their device time goes (bench/profile_summary.py)")
@@ -69,14 +76,18 @@ def main():
   bad = [o for o in args.optimizer.split(",") if o not in OPTIMIZER_SETTINGS]
   if bad:  # before any configuration is compiled
     raise SystemExit(f"--optimizer: one of {', '.join(OPTIMIZER_SETTINGS)}, got {bad[0]!r}")
+  bad = [o for o in args.conv_as_matmul.split(",") if o not in ("none", "pointwise", "all")]
+  if bad:
+    raise SystemExit(f"--conv-as-matmul: none, pointwise and/or all, got {bad[0]!r}")
   profiled = compile_profiled = False
   n = args.size
   forwards = args.next_forward.split(",")
-  for dtype, norm, forward, optimizer in ((d, m, f, o) for m in args.norm.split(",") for d in args.dtypes.split(",")
-                                          for f in forwards for o in args.optimizer.split(",")):
+  for dtype, norm, forward, optimizer, matmul in (
+      (d, m, f, o, w) for m in args.norm.split(",") for d in args.dtypes.split(",") for f in forwards
+      for o in args.optimizer.split(",") for w in args.conv_as_matmul.split(",")):
     networks.Norm = FlaxNorm if norm == "flax" else FUSED_NORM
     agent = Agent(AgentConfig(joint_next_forward=forward == "joint", flatten_optimizer=OPTIMIZER_SETTINGS[optimizer]),
-                  NetConfig(compute_dtype=dtype), 8)
+                  NetConfig(compute_dtype=dtype, conv_as_matmul=matmul), 8)
     optimizer = "flat" if dqn.flatten_optimizer_for(agent.config, jax.default_backend()) else "tree"
     for seeds, b in ((int(s), int(x)) for s in args.seeds.split(",") for x in args.batches.split(",")):
       stack = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (seeds,) + x.shape), tree)
@@ -103,7 +114,8 @@ def main():
         learner, info = update(learner, batch)
       jax.block_until_ready(info)
       per = (time.perf_counter() - t0) / reps
-      emit(bench="learner_update", dtype=dtype, norm=norm, next_forward=forward, optimizer=optimizer, seeds=seeds, batch=b, size=n,
+      emit(bench="learner_update", dtype=dtype, norm=norm, next_forward=forward, optimizer=optimizer,
+           conv_as_matmul=matmul, seeds=seeds, batch=b, size=n,
            update_ms=per * 1e3, updates_per_s=seeds / per, samples_per_s=seeds * b / per,
            compile_s=compile_s, compile_traced=traced)
       if args.profile and not profiled:
@@ -112,15 +124,15 @@ def main():
           for _ in range(5):
             learner, info = update(learner, batch)
           jax.block_until_ready(info)
-        profile_summary.emit_summary(args.profile, steps=5, dtype=dtype, batch=b,
-                                     next_forward=forward)  # a step = an update
+        profile_summary.emit_summary(args.profile, steps=5, dtype=dtype, batch=b, next_forward=forward,
+                                     conv_as_matmul=matmul)  # a step = an update
     learner = agent.init(jax.random.PRNGKey(0), n)
     for scenes in (int(x) for x in args.act.split(",") if x and forward == forwards[0]):
       obs = jax.random.uniform(jax.random.PRNGKey(3), (scenes, n, n), maxval=0.05)
       act = jax.jit(lambda l, o: jax.vmap(ucb_action, (0, None, None, None))(
           agent.masked_q_maps(l, o), jnp.ones(8), 10, 1.0))
       compile_s, best = timed(act, learner, obs, repeats=3)
-      emit(bench="greedy_act", dtype=dtype, norm=norm, scenes=scenes, size=n, act_ms=best * 1e3, compile_s=compile_s)
+      emit(bench="greedy_act", dtype=dtype, norm=norm, conv_as_matmul=matmul, scenes=scenes, size=n, act_ms=best * 1e3, compile_s=compile_s)
 
 
 if __name__ == "__main__":

@@ -44,6 +44,15 @@ class NetConfig:
   change shows in the greedy choice only once it crosses a step), while XLA's CPU backend keeps
   most of the float32 sums. Not the default until measured on a GPU (docs/RESULTS.md, "One policy on
   two platforms")."""
+  conv_as_matmul: Literal["none", "pointwise", "all"] = "none"
+  """Convolutions written as matrix products over channels, the same sums and parameters:
+  "pointwise" the 1x1 ones (two of the three in every residual block, and the shortcuts; 53 of a
+  thesis-size forward's 80), "all" every one (a k x k convolution as one product of its k*k
+  shifted copies side by side, k*k times the input's memory). On a GPU a product is a cuBLAS or
+  Triton kernel that XLA keeps inside its command buffers (CUDA graphs), where a cuDNN
+  convolution is launched from the host on its own and splits them (docs/PERFORMANCE.md,
+  sixtieth session). "none": cuDNN's (XLA's) convolutions. Not the default until measured on a
+  GPU."""
 
   def __post_init__(self):
     for name in ("q_channels", "mask_channels"):
@@ -52,19 +61,43 @@ class NetConfig:
         raise ValueError(f"NetConfig.{name} must be 3 channel counts >= 2, got {ch!r}")
     if self.levels < 1:
       raise ValueError(f"NetConfig.levels must be >= 1, got {self.levels}")
+    if self.conv_as_matmul not in ("none", "pointwise", "all"):
+      raise ValueError(f"NetConfig.conv_as_matmul must be none, pointwise or all, got {self.conv_as_matmul!r}")
 
   @property
   def dtype(self):
     return jnp.bfloat16 if self.compute_dtype == "bfloat16" else jnp.float32
 
 
+def matmul_conv(lhs, rhs, window_strides, padding, lhs_dilation=None, rhs_dilation=None,
+                dimension_numbers=None, feature_group_count=1, precision=None,
+                preferred_element_type=None, **kwargs):
+  """A stride-1, unpadded NHWC/HWIO convolution (the signature flax.linen.Conv calls) as one
+  product over channels: the kernel's kh * kw shifted views of the input side by side, times the
+  kernel as a (kh * kw * in, out) matrix. Flax also calls it on shapes alone, to size the output."""
+  kh, kw = rhs.shape[:2]
+  unpadded = padding == "VALID" or (not isinstance(padding, str) and all(tuple(p) == (0, 0) for p in padding))
+  strided = any(int(d) != 1 for d in (tuple(window_strides) + tuple(lhs_dilation or ()) + tuple(rhs_dilation or ())))
+  if lhs.ndim != 4 or not unpadded or strided or feature_group_count != 1 or kwargs:
+    raise ValueError(f"matmul_conv: a stride-1 unpadded NHWC convolution expected, got input "
+                     f"{lhs.shape}, kernel {rhs.shape}, padding {padding!r}")
+  h, w = lhs.shape[1] - kh + 1, lhs.shape[2] - kw + 1
+  views = [lhs[:, i:i + h, j:j + w, :] for i in range(kh) for j in range(kw)]
+  patches = views[0] if len(views) == 1 else jnp.concatenate(views, axis=-1)
+  return jnp.einsum("bhwk,ko->bhwo", patches, rhs.reshape(-1, rhs.shape[-1]), precision=precision,
+                    preferred_element_type=preferred_element_type)
+
+
 def _replicate_conv(x, features, kernel, dtype, name=None, kernel_init=nn.initializers.lecun_normal(),
-                    float32_result=False):
+                    float32_result=False, conv_as_matmul="none"):
   pad = kernel // 2
   if pad:
     x = jnp.pad(x, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
-  # on a CPU, gradients as canonical convolutions: XLA's own run 10-20x slower inside loops (cpu_conv)
-  conv = cpu_conv.conv_general_dilated if cpu_conv.wanted() else None
+  if conv_as_matmul == "all" or (conv_as_matmul == "pointwise" and kernel == 1):
+    conv = matmul_conv  # its gradients are products too, canonical on a CPU as well
+  else:
+    # on a CPU, gradients as canonical convolutions: XLA's own run 10-20x slower inside loops (cpu_conv)
+    conv = cpu_conv.conv_general_dilated if cpu_conv.wanted() else None
   if float32_result:
     conv = functools.partial(conv or jax.lax.conv_general_dilated, preferred_element_type=jnp.float32)
   return nn.Conv(features, (kernel, kernel), padding="VALID", dtype=dtype, name=name,
@@ -92,14 +125,16 @@ class Norm(nn.Module):
 class ResidualBlock(nn.Module):
   features: int
   dtype: jnp.dtype = jnp.float32
+  conv_as_matmul: str = "none"  # NetConfig.conv_as_matmul
 
   @nn.compact
   def __call__(self, x):
     mid = max(1, self.features // 2)
-    y = Norm(relu=True)(_replicate_conv(x, mid, 1, self.dtype))
-    y = Norm(relu=True)(_replicate_conv(y, mid, 3, self.dtype))
-    y = Norm()(_replicate_conv(y, self.features, 1, self.dtype))
-    shortcut = x if x.shape[-1] == self.features else _replicate_conv(x, self.features, 1, self.dtype)
+    conv = functools.partial(_replicate_conv, dtype=self.dtype, conv_as_matmul=self.conv_as_matmul)
+    y = Norm(relu=True)(conv(x, mid, 1))
+    y = Norm(relu=True)(conv(y, mid, 3))
+    y = Norm()(conv(y, self.features, 1))
+    shortcut = x if x.shape[-1] == self.features else conv(x, self.features, 1)
     return Norm(relu=True)(y + shortcut)
 
 
@@ -109,20 +144,23 @@ class Hourglass(nn.Module):
   skip_blocks: int
   latent_blocks: int
   dtype: jnp.dtype = jnp.float32
+  conv_as_matmul: str = "none"
 
   @nn.compact
   def __call__(self, x):
+    block = functools.partial(ResidualBlock, self.features, self.dtype, self.conv_as_matmul)
     skip = x
     for _ in range(self.skip_blocks):
-      skip = ResidualBlock(self.features, self.dtype)(skip)
+      skip = block()(skip)
     low = nn.max_pool(x, (2, 2), strides=(2, 2))
-    low = ResidualBlock(self.features, self.dtype)(low)
+    low = block()(low)
     if self.levels > 1:
-      low = Hourglass(self.features, self.levels - 1, self.skip_blocks, self.latent_blocks, self.dtype)(low)
+      low = Hourglass(self.features, self.levels - 1, self.skip_blocks, self.latent_blocks, self.dtype,
+                      self.conv_as_matmul)(low)
     else:
       for _ in range(self.latent_blocks):
-        low = ResidualBlock(self.features, self.dtype)(low)
-    low = ResidualBlock(self.features, self.dtype)(low)
+        low = block()(low)
+    low = block()(low)
     up = jnp.repeat(jnp.repeat(low, 2, axis=1), 2, axis=2)  # nearest upsampling
     return skip + up
 
@@ -138,28 +176,33 @@ class HourglassNet(nn.Module):
   height_scale: float = 0.1
   dtype: jnp.dtype = jnp.float32
   float32_head: bool = False  # NetConfig.float32_head
+  conv_as_matmul: str = "none"  # NetConfig.conv_as_matmul
 
   @nn.compact
   def __call__(self, heights):
     front, middle, across = self.channels
     x = (heights.astype(jnp.float32) / self.height_scale)[..., None].astype(self.dtype)
-    x = Norm(relu=True)(_replicate_conv(x, front, 7, self.dtype))
-    x = ResidualBlock(front, self.dtype)(x)
-    x = ResidualBlock(middle, self.dtype)(x)
-    x = Hourglass(across, self.levels, self.skip_blocks, self.latent_blocks, self.dtype)(x)
+    x = Norm(relu=True)(_replicate_conv(x, front, 7, self.dtype, conv_as_matmul=self.conv_as_matmul))
+    x = ResidualBlock(front, self.dtype, self.conv_as_matmul)(x)
+    x = ResidualBlock(middle, self.dtype, self.conv_as_matmul)(x)
+    x = Hourglass(across, self.levels, self.skip_blocks, self.latent_blocks, self.dtype,
+                  self.conv_as_matmul)(x)
     return _replicate_conv(x, self.n_outputs, 7, self.dtype, name="head", kernel_init=HEAD_INIT,
-                           float32_result=self.float32_head).astype(jnp.float32)
+                           float32_result=self.float32_head,
+                           conv_as_matmul=self.conv_as_matmul).astype(jnp.float32)
 
 
 def make_q_net(config: NetConfig, n_rotations: int) -> HourglassNet:
   return HourglassNet(config.q_channels, n_rotations, config.levels, config.skip_blocks,
-                      config.latent_blocks, config.height_scale, config.dtype, config.float32_head)
+                      config.latent_blocks, config.height_scale, config.dtype, config.float32_head,
+                      config.conv_as_matmul)
 
 
 def make_mask_net(config: NetConfig, n_rotations: int) -> HourglassNet:
   """Outputs logits; sigmoid(logit) is the predicted probability that a push changes the scene."""
   return HourglassNet(config.mask_channels, n_rotations, config.levels, config.skip_blocks,
-                      config.latent_blocks, config.height_scale, config.dtype, config.float32_head)
+                      config.latent_blocks, config.height_scale, config.dtype, config.float32_head,
+                      config.conv_as_matmul)
 
 
 MASKED_Q = -1e9  # Q of actions the mask net predicts to change nothing (finite, unlike -float max)

@@ -4,6 +4,7 @@ import dataclasses
 
 import chex
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -29,6 +30,26 @@ def test_q_net_shape_and_negative_values():
   np.testing.assert_allclose(apply(params, x[:1]), q[:1], atol=1e-5)
 
 
+def _equations(jaxpr):
+  """Every equation of a jaxpr, those inside custom_vjp (the CPU's gradient form of flax's
+  convolutions) and other sub-jaxprs included."""
+  for e in jaxpr.eqns:
+    yield e
+    for p in e.params.values():
+      for sub in (p if isinstance(p, (tuple, list)) else [p]):
+        inner = getattr(sub, "jaxpr", sub)
+        if hasattr(inner, "eqns"):
+          yield from _equations(inner)
+
+
+def _primitive_counts(jaxpr, names):
+  counts = dict.fromkeys(names, 0)
+  for e in _equations(jaxpr):
+    if e.primitive.name in counts:
+      counts[e.primitive.name] += 1
+  return counts
+
+
 def test_float32_head_makes_the_output_convolution_return_float32():
   """What a GPU runs: the head's convolution itself returns float32 (a bfloat16 result comes out
   of cuDNN rounded; XLA's CPU backend keeps float32 sums either way, so values cannot tell)."""
@@ -39,18 +60,8 @@ def test_float32_head_makes_the_output_convolution_return_float32():
     net = networks.make_q_net(dataclasses.replace(config, float32_head=float32_head), 4)
     params = net.init(jax.random.PRNGKey(0), x[:1])
     jaxpr = jax.make_jaxpr(net.apply)(params, x).jaxpr
-    # flax's convolutions inside a custom_vjp (the CPU's gradient form) or not: walk every level
-    found = []
-    def walk(jx):
-      for e in jx.eqns:
-        if e.primitive.name == "conv_general_dilated":
-          found.append((e.invars[0].aval.dtype, e.outvars[0].aval.dtype))
-        for p in e.params.values():
-          for sub in (p if isinstance(p, (tuple, list)) else [p]):
-            inner = getattr(sub, "jaxpr", sub)
-            if hasattr(inner, "eqns"):
-              walk(inner)
-    walk(jaxpr)
+    found = [(e.invars[0].aval.dtype, e.outvars[0].aval.dtype) for e in _equations(jaxpr)
+             if e.primitive.name == "conv_general_dilated"]
     return found, net.apply(params, x)
 
   found, q = conv_results(True)
@@ -58,6 +69,66 @@ def test_float32_head_makes_the_output_convolution_return_float32():
   assert all(out == jnp.bfloat16 for _, out in found[:-1])  # every other convolution as it was
   found, _ = conv_results(False)
   assert all(pair == (jnp.bfloat16, jnp.bfloat16) for pair in found)
+
+
+@pytest.mark.parametrize("mode, counts", [
+    # the tiny net (levels 2, 1 skip and 1 latent block): 9 residual blocks with a 3x3 and two 1x1
+    # each, one 1x1 shortcut (4 -> 8 channels), the 7x7 front and head: 11 k x k and 19 1x1
+    ("pointwise", {"conv_general_dilated": 11, "dot_general": 19}),
+    ("all", {"conv_general_dilated": 0, "dot_general": 30})])
+def test_conv_as_matmul_keeps_the_parameters_and_the_sums_of_the_convolutions(mode, counts):
+  """NetConfig.conv_as_matmul: the same parameters (a checkpoint of either loads in the other),
+  the same outputs and gradients as lax's convolutions, with per-scene weights too (the
+  test-time step), and the convolutions it names gone from the program."""
+  config = tiny_net_config()
+  conv_net = networks.make_q_net(config, 4)
+  dot_net = networks.make_q_net(dataclasses.replace(config, conv_as_matmul=mode), 4)
+  x = jax.random.uniform(jax.random.PRNGKey(1), (2, 32, 32), maxval=0.05)
+  params = conv_net.init(jax.random.PRNGKey(0), x[:1])
+  other = dot_net.init(jax.random.PRNGKey(0), x[:1])
+  assert jax.tree.structure(other) == jax.tree.structure(params)
+  for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(other)):
+    np.testing.assert_array_equal(a, b)
+  # the head starts near zero: the sums compared on a head of ordinary size
+  head = params["params"]["head"]["kernel"]
+  params["params"]["head"]["kernel"] = jax.random.normal(jax.random.PRNGKey(2), head.shape) * 0.1
+  q_conv, q_dot = jax.jit(conv_net.apply)(params, x), jax.jit(dot_net.apply)(params, x)
+  assert 1.0 < float(jnp.abs(q_conv).max()) < 30.0
+  # float32 sums in another order, through instance norms: ~2e-5 apart on values up to ~13
+  np.testing.assert_allclose(q_dot, q_conv, atol=1e-4, rtol=1e-4)
+  loss = lambda net: jax.jit(jax.grad(lambda p: jnp.sum(net.apply(p, x)[..., 1] ** 2)))
+  # as one vector: a bias before an instance norm has a true gradient of 0 and gets rounding noise
+  g_conv, g_dot = (jax.flatten_util.ravel_pytree(loss(net)(params))[0] for net in (conv_net, dot_net))
+  assert float(jnp.linalg.norm(g_dot - g_conv)) < 1e-4 * float(jnp.linalg.norm(g_conv))
+  scene_params = jax.tree.map(lambda p: jnp.stack([p, 1.1 * p]), params)
+  per_scene = lambda net: jax.jit(jax.vmap(lambda p, o: net.apply(p, o[None])[0]))(scene_params, x)
+  np.testing.assert_allclose(per_scene(dot_net), per_scene(conv_net), atol=1e-4, rtol=1e-4)
+  names = ("conv_general_dilated", "dot_general")
+  assert _primitive_counts(jax.make_jaxpr(conv_net.apply)(params, x).jaxpr, names) == {
+      "conv_general_dilated": 30, "dot_general": 0}
+  assert _primitive_counts(jax.make_jaxpr(dot_net.apply)(params, x).jaxpr, names) == counts
+
+
+def test_matmul_conv_against_lax_and_its_refusals():
+  """One 3 x 3 convolution with 3 in and 5 out channels against lax's, in bfloat16 with float32
+  results as the head runs it; a strided or padded one is refused by name."""
+  x = jax.random.normal(jax.random.PRNGKey(0), (2, 6, 7, 3))
+  w = jax.random.normal(jax.random.PRNGKey(1), (3, 3, 3, 5))
+  spec = jax.lax.conv_dimension_numbers(x.shape, w.shape, ("NHWC", "HWIO", "NHWC"))
+  want = jax.lax.conv_general_dilated(x, w, (1, 1), "VALID", dimension_numbers=spec)
+  got = networks.matmul_conv(x, w, (1, 1), "VALID", dimension_numbers=spec)
+  chex.assert_shape(got, (2, 4, 5, 5))
+  np.testing.assert_allclose(got, want, atol=1e-4, rtol=1e-4)
+  half = networks.matmul_conv(x.astype(jnp.bfloat16), w.astype(jnp.bfloat16), (1, 1), "VALID",
+                              preferred_element_type=jnp.float32)
+  assert half.dtype == jnp.float32
+  np.testing.assert_allclose(half, want, atol=0.1, rtol=0.05)
+  with pytest.raises(ValueError, match="stride-1 unpadded"):
+    networks.matmul_conv(x, w, (2, 2), "VALID")
+  with pytest.raises(ValueError, match="stride-1 unpadded"):
+    networks.matmul_conv(x, w, (1, 1), "SAME")
+  with pytest.raises(ValueError, match="conv_as_matmul"):
+    NetConfig(conv_as_matmul="some")
 
 
 def test_thesis_size_q_net_parameter_count():
