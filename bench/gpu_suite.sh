@@ -50,12 +50,14 @@
 #      only the shipped autotuning results, one process after the other, 200 iterations): as it
 #      is (on a GPU both optimisers on one flat vector, AgentConfig.flatten_optimizer's default),
 #      per array (--no-flatten-optimizer), and as it is with XLA's code generation on one thread
-#      per core (--xla_gpu_force_compilation_parallelism); VARIANTS=pointwise and matmul_all
-#      (not among the default three): as it is with --conv-as-matmul pointwise / all (part w);
+#      per core (--xla_gpu_force_compilation_parallelism); VARIANTS=pointwise, matmul_all and
+#      matmul_all_graph_loops (not among the default three): as it is with --conv-as-matmul
+#      pointwise / all (part w), and all with XLA's command buffers extended to while loops and
+#      conditionals (with no convolution left, the updates' loop body is all commands; the
+#      physics' Cholesky solves, cuSOLVER calls, still keep its loops out);
 #      compile_s and each 100-iteration chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its
-#      metrics.jsonl). Each may take ~250 s
-#      where no autotuning results are shipped for the card: give the part one variant per command
-#      there. PACK_AUTOTUNE=1 packs each variant's results as OUT_DIR/autotune_<variant>.tar.gz
+#      metrics.jsonl). Each may take ~250 s where no autotuning results are shipped for the card
+#      (or for the variant's kernels): give the part one variant per command there. PACK_AUTOTUNE=1 packs each variant's results as OUT_DIR/autotune_<variant>.tar.gz
 #      (bench/xla_autotune_pack.py), to ship them. G_LIMIT_S: each process's limit (290 s).
 #      RERUN=1: after each, a second process loads that executable from its cache and runs 400
 #      iterations (OUT_DIR/train_<variant>_rerun.jsonl; on the fifty-fifth session's H100 the
@@ -161,6 +163,9 @@ if [ "$part" = g ]; then
     [ $v = tree ] && flags=(--no-flatten-optimizer)
     [ $v = pointwise ] && flags=(--conv-as-matmul pointwise)
     [ $v = matmul_all ] && flags=(--conv-as-matmul all)
+    # and the loops whose bodies are then all commands (the updates') as CUDA graphs too
+    [ $v = matmul_all_graph_loops ] && { flags=(--conv-as-matmul all)
+      xla="$xla --xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"; }
     [ $v = force_parallelism ] && xla="$xla --xla_gpu_force_compilation_parallelism=$(nproc)"
     rm -rf "/tmp/cache-$v" "/tmp/run-$v"
     echo "== train_$v" >&2
