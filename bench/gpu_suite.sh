@@ -21,8 +21,8 @@
 #      forward's 80) and all of them (all; NetConfig.conv_as_matmul), which XLA can keep inside
 #      its command buffers where a cuDNN call splits them; each in its own process and profiled
 #      (device operations, busy time and span per update). W_VARIANTS: which (all three, ~3 x
-#      200 s on a warm card). Part g's VARIANTS=pointwise / matmul_all is the same in the
-#      training chunk
+#      200 s on a warm card). Part g's VARIANTS=pointwise / matmul_all / matmul_all_graph_loops
+#      are the same in the training chunk
 #   k: the `fast` chunk's cold compile, traced (where the compiler's host time goes), as it is, with
 #      --pad-acting (acting with the update's convolution shapes), with that and
 #      --joint-next-forward, and with both under XLA's autotuning level 2 (timing on initialised
@@ -57,7 +57,8 @@
 #      physics' Cholesky solves, cuSOLVER calls, still keep its loops out);
 #      compile_s and each 100-iteration chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its
 #      metrics.jsonl). Each may take ~250 s where no autotuning results are shipped for the card
-#      (or for the variant's kernels): give the part one variant per command there. PACK_AUTOTUNE=1 packs each variant's results as OUT_DIR/autotune_<variant>.tar.gz
+#      (or for the variant's kernels): give the part one variant per command there.
+#      PACK_AUTOTUNE=1 packs each variant's results as OUT_DIR/autotune_<variant>.tar.gz
 #      (bench/xla_autotune_pack.py), to ship them. G_LIMIT_S: each process's limit (290 s).
 #      RERUN=1: after each, a second process loads that executable from its cache and runs 400
 #      iterations (OUT_DIR/train_<variant>_rerun.jsonl; on the fifty-fifth session's H100 the
