@@ -58,17 +58,21 @@ def _conv_bwd(out_dtype, res, g):
 conv_valid.defvjp(_conv_fwd, _conv_bwd)
 
 
+def stride1_unpadded(window_strides, padding, lhs_dilation=None, rhs_dilation=None) -> bool:
+  """Whether lax.conv_general_dilated's arguments describe a stride-1, undilated, unpadded one."""
+  def ones(v):
+    return v is None or all(int(d) == 1 for d in v)
+  unpadded = padding == "VALID" or (not isinstance(padding, str) and all(tuple(p) == (0, 0) for p in padding))
+  return unpadded and ones(window_strides) and ones(lhs_dilation) and ones(rhs_dilation)
+
+
 def conv_general_dilated(lhs, rhs, window_strides, padding, lhs_dilation=None, rhs_dilation=None,
                          dimension_numbers=None, feature_group_count=1, precision=None,
                          preferred_element_type=None, **kwargs):
   """`lax.conv_general_dilated` (the signature flax.linen.Conv calls) through `conv_valid` where it
   is the 2-D stride-1 unpadded NHWC/HWIO case, else lax's own."""
-  def ones(v):
-    return v is None or all(int(d) == 1 for d in v)
-
-  unpadded = padding == "VALID" or (not isinstance(padding, str) and all(tuple(p) == (0, 0) for p in padding))
   nhwc = lhs.ndim == 4 and dimension_numbers == lax.conv_dimension_numbers(lhs.shape, rhs.shape, _SPEC)
-  if (nhwc and unpadded and ones(window_strides) and ones(lhs_dilation) and ones(rhs_dilation)
+  if (nhwc and stride1_unpadded(window_strides, padding, lhs_dilation, rhs_dilation)
       and feature_group_count == 1 and precision is None and not kwargs and lhs.dtype == rhs.dtype):
     return conv_valid(lhs, rhs, preferred_element_type)
   return lax.conv_general_dilated(lhs, rhs, window_strides, padding, lhs_dilation, rhs_dilation,

@@ -76,9 +76,8 @@ def matmul_conv(lhs, rhs, window_strides, padding, lhs_dilation=None, rhs_dilati
   product over channels: the kernel's kh * kw shifted views of the input side by side, times the
   kernel as a (kh * kw * in, out) matrix. Flax also calls it on shapes alone, to size the output."""
   kh, kw = rhs.shape[:2]
-  unpadded = padding == "VALID" or (not isinstance(padding, str) and all(tuple(p) == (0, 0) for p in padding))
-  strided = any(int(d) != 1 for d in (tuple(window_strides) + tuple(lhs_dilation or ()) + tuple(rhs_dilation or ())))
-  if lhs.ndim != 4 or not unpadded or strided or feature_group_count != 1 or kwargs:
+  plain = cpu_conv.stride1_unpadded(window_strides, padding, lhs_dilation, rhs_dilation)
+  if lhs.ndim != 4 or not plain or feature_group_count != 1 or kwargs:
     raise ValueError(f"matmul_conv: a stride-1 unpadded NHWC convolution expected, got input "
                      f"{lhs.shape}, kernel {rhs.shape}, padding {padding!r}")
   h, w = lhs.shape[1] - kh + 1, lhs.shape[2] - kw + 1
