@@ -51,8 +51,9 @@ class NetConfig:
   shifted copies side by side, k*k times the input's memory). On a GPU a product is a cuBLAS or
   Triton kernel that XLA keeps inside its command buffers (CUDA graphs), where a cuDNN
   convolution is launched from the host on its own and splits them (docs/PERFORMANCE.md,
-  sixtieth session). "none": cuDNN's (XLA's) convolutions. Not the default until measured on a
-  GPU."""
+  sixtieth session). "none": cuDNN's (XLA's) convolutions. On one H200 "pointwise" cut the
+  `fast` update by 13 % and an iteration by 10 %, "all" made the update 67 % slower (sixty-first
+  session); not the default until a whole run confirms it."""
 
   def __post_init__(self):
     for name in ("q_channels", "mask_channels"):
