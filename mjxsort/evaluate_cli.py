@@ -9,6 +9,8 @@
     step, <out>/adapt-lr-<step>/, then one table; the steps share one compiled program)
   python evaluate.py --policy RUN_DIR --mask-threshold-sweep 0.14 0.3 0.5   (the same per test-time
     mask threshold, <out>/mask-threshold-<T>/)
+  python evaluate.py --policy RUN/snapshots/iteration-* --select-on validation --out DIR   (each
+    on the held-out scenes, then only the best on --scenes: <out>/chosen/, <out>/selection.json)
   python evaluate.py --compare EVAL_A EVAL_B ...
 """
 
@@ -51,6 +53,12 @@ def build_parser():
   p.add_argument("--mask-threshold-sweep", nargs="+", type=float, metavar="T",
                  help="evaluate once per test-time mask threshold (checkpoints only), each in "
                       "<out>/mask-threshold-<T>, then one table; instead of --mask-threshold")
+  p.add_argument("--select-on", metavar="SCENES",
+                 help="choose among several --policy run directories (or a run's seeds) on these "
+                      "held-out scenes (e.g. validation), then evaluate only the chosen one on --scenes: "
+                      "highest Complete %%, then G_max, then lowest N_A (means over the replays with "
+                      "--replays), then the order given. The candidates in <out>/select-on-<SCENES>/, "
+                      "the chosen one in <out>/chosen/, the choice in <out>/selection.json")
   cli.add_dataclass_flags(p, EvalConfig, aliases={"adapt_learning_rate": ("--adapt-lr",)})
   cli.add_dataclass_flags(p, EnvConfig, prefix="env_", skip=("n_cubes", "n_cuboids"),
                           title="environment (heuristic and random policies only)")
@@ -133,6 +141,7 @@ def main(argv=None):
                  else _separate_runs(args))
     out = args.out or (f"eval-{policy}" if policy in ("heuristic", "random") else os.path.join(policy, "eval"))
     _check_sweep(args, eval_config)
+    select_list = _check_selection(args, seed_runs)
     if eval_config.mask_threshold is not None and any(p in ("heuristic", "random") for p in args.policy):
       raise ValueError("--mask-threshold: the heuristic and random policies have no mask net; give run directories")
     env_flags = cli.overrides_from_args(args, EnvConfig, "env_")
@@ -146,6 +155,8 @@ def main(argv=None):
   except (ValueError, checkpoint.CheckpointError) as e:
     print(f"error: {e}", file=sys.stderr)
     return 2
+  if select_list is not None:
+    return _select_then_evaluate(args, seed_runs, eval_config, select_list, scene_list, out)
   sweep = _sweep_of(args)
   if sweep is None:
     return _evaluate_policies(args, policy, seed_runs, eval_config, scene_list, out)
@@ -201,6 +212,83 @@ def _evaluate_policies(args, policy: str, seed_runs, eval_config, scene_list, ou
     f.write(f"# Evaluation of {policy} ({len(results)} seeds) on {args.scenes}\n\n{table}\n")
   print(table)
   print(f"\nwrote {out}/results.md and results.json (each seed in its own directory)")
+  return 0
+
+
+def _check_selection(args, runs):
+  """The --select-on scenes, after its refusals; None without it."""
+  if args.select_on is None:
+    return None
+  if len(runs) < 2:
+    raise ValueError("--select-on chooses among several --policy run directories (or a run's seeds); "
+                     "give two or more")
+  if _sweep_of(args) is not None:
+    raise ValueError("--select-on chooses a policy at fixed settings: choose the setting first "
+                     "(a sweep on held-out scenes), then the policy, not both in one command")
+  if args.select_on == args.scenes or os.path.abspath(args.select_on) == os.path.abspath(args.scenes):
+    raise ValueError(f"--select-on {args.select_on} names the scenes of --scenes: choosing on the scenes "
+                     "that are reported is what it avoids; give held-out ones (validation)")
+  try:
+    return sc.load_scenes(args.select_on)
+  except sc.SceneFileError as e:
+    raise ValueError(f"--select-on: {e}") from None
+
+
+def selection_score(result: dict) -> tuple:
+  """What --select-on ranks a candidate's results.json by: (Complete %, G_max, N_A), the means over
+  its replays where it has them."""
+  figures = result["replays"]["over_replays"] if "replays" in result else None
+  value = lambda k: figures[k]["mean"] if figures else result[k]  # noqa: E731
+  return tuple(value(k) for k in ("complete_pct", "gmax_mean", "na_mean"))
+
+
+def choose(scores) -> int:
+  """Index of the best of several selection_score tuples: highest Complete %, then highest G_max,
+  then lowest N_A, then the first given; a missing figure (no scene completed: no N_A) ranks last."""
+  worst = float("inf")
+
+  def key(i):
+    complete, gmax, na = scores[i]
+    return (-complete if complete is not None else worst, -gmax if gmax is not None else worst,
+            na if na is not None else worst, i)
+  return min(range(len(scores)), key=key)
+
+
+def _select_then_evaluate(args, runs, eval_config, select_list, scene_list, out: str) -> int:
+  """Each run on the held-out scenes, then only the chosen one on --scenes, into out/chosen."""
+  held_out = argparse.Namespace(**{**vars(args), "scenes": args.select_on})
+  label = os.path.splitext(os.path.basename(os.path.normpath(args.select_on)))[0]
+  names, results = output_names(runs), []
+  for d, name in zip(runs, names):
+    code = _evaluate(held_out, d, eval_config, select_list, os.path.join(out, f"select-on-{label}", name))
+    if code:
+      return code
+    with open(os.path.join(out, f"select-on-{label}", name, "results.json")) as f:
+      results.append(json.load(f))
+  scores = [selection_score(r) for r in results]
+  best = choose(scores)
+  print(f"\nchose {runs[best]} on {args.select_on}; evaluating it on {args.scenes}", file=sys.stderr)
+  code = _evaluate(args, runs[best], eval_config, scene_list, os.path.join(out, "chosen"))
+  if code:
+    return code
+  over = " (means over the replays)" if eval_config.replays > 1 else ""
+  rule = "highest Complete %, then G_max, then lowest N_A, then the order given"
+  fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
+  rows = [f"| {'**' * (i == best)}{name}{'**' * (i == best)} | {fmt(c, '.1f')} | {fmt(g, '.3f')} | {fmt(n, '.1f')} |"
+          for i, (name, (c, g, n)) in enumerate(zip(names, scores))]
+  table = "\n".join([f"| policy | Complete %{over} | G_max | N_A |", "|---|---|---|---|", *rows])
+  with open(os.path.join(out, "selection.json"), "w") as f:
+    json.dump(dict(select_on=args.select_on, scenes=args.scenes, rule=rule, chosen=runs[best],
+                   chosen_name=names[best], candidates=[
+                       dict(policy=d, name=n, complete_pct=c, gmax_mean=g, na_mean=a, dir=f"select-on-{label}/{n}")
+                       for d, n, (c, g, a) in zip(runs, names, scores)]), f, indent=1)
+  with open(os.path.join(out, "chosen", "results.md")) as f:
+    chosen_md = f.read()
+  with open(os.path.join(out, "results.md"), "w") as f:
+    f.write(f"# {names[best]} chosen among {len(runs)} policies on {args.select_on}, then on {args.scenes}\n\n"
+            f"Chosen by: {rule}{over}.\n\n{table}\n\n{chosen_md}")
+  print(f"\n{table}\n\nchosen: {runs[best]}\nwrote {out}/results.md and selection.json "
+        f"(the candidates in select-on-{label}/, the chosen one on {args.scenes} in chosen/)")
   return 0
 
 

@@ -470,6 +470,52 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
   assert r.returncode == 2 and "several --policy run directories need --out" in r.stderr
   r = _evaluate(["--policy", seeds[0], "heuristic", "--out", str(tmp_path / "mixed")])
   assert r.returncode == 2 and "must all be run directories" in r.stderr
+  # --select-on: each seed on the held-out pair above, then only the chosen one on two other
+  # scenes of the same sizes (both the program above)
+  from mjxsort.evaluate_cli import METRICS
+  other = tmp_path / "other.json"
+  other.write_text(json.dumps(sc.scenes_to_doc([
+      sc.Scene(f"t{i}", (sc.SceneObject("cube", -0.03 - 0.02 * i, -0.05, 0.3), sc.SceneObject("cuboid", 0.02, 0.06, 1.0)))
+      for i in range(2)])))
+  sel = tmp_path / "sel"
+  code, err = _evaluate_here(capsys, ["--policy", *seeds, "--select-on", str(scenes), "--scenes", str(other),
+                                      "--no-adapt", "--out", str(sel)])
+  assert code == 0, err
+  assert sorted(p.name for p in sel.iterdir()) == ["chosen", "results.md", "select-on-two", "selection.json"]
+  candidates = [json.loads((sel / "select-on-two" / f"seed{s}" / "results.json").read_text()) for s in (5, 6)]
+  for c, s in zip(candidates, (5, 6)):  # the held-out scenes' figures: those of the evaluation above
+    assert c["scenes"] == str(scenes)
+    assert {k: c[k] for k in METRICS} == {k: separate["per_seed"][f"seed{s}"][k] for k in METRICS}
+  # the rule written out: completion, then G_max, then fewer pushes, then the first given
+  first = min(range(2), key=lambda i: (-candidates[i]["complete_pct"], -candidates[i]["gmax_mean"],
+                                       candidates[i]["na_mean"] if candidates[i]["na_mean"] is not None else 1e9, i))
+  selection = json.loads((sel / "selection.json").read_text())
+  assert selection["chosen"] == seeds[first] and selection["select_on"] == str(scenes)
+  chosen = json.loads((sel / "chosen" / "results.json").read_text())
+  assert (chosen["policy"], chosen["scenes"], chosen["n_scenes"]) == (seeds[first], str(other), 2)
+  assert f"seed{5 + first}** |" in (sel / "results.md").read_text()
+  # refused before anything runs or is written
+  for flags, message in (([seeds[0], "--select-on", str(scenes)], "give two or more"),
+                         ([*seeds, "--select-on", str(other)], "names the scenes of --scenes"),
+                         ([*seeds, "--select-on", str(scenes), "--adapt-lr-sweep", "1e-4", "3e-4"], "not both"),
+                         ([*seeds, "--select-on", str(tmp_path / "none.json")], "does not exist")):
+    code, err = _evaluate_here(capsys, ["--policy", *flags, "--scenes", str(other), "--out", str(tmp_path / "x")])
+    assert code == 2 and message in err, (flags, err)
+    assert not (tmp_path / "x").exists()
+
+
+def test_select_on_ranks_completion_then_gmax_then_fewer_pushes():
+  from mjxsort.evaluate_cli import choose, selection_score
+  figures = lambda c, g, n: dict(complete_pct=dict(mean=c), gmax_mean=dict(mean=g), na_mean=dict(mean=n))  # noqa: E731
+  assert selection_score(dict(complete_pct=50.0, gmax_mean=3.0, na_mean=20.0)) == (50.0, 3.0, 20.0)
+  # with replays the means over them, not the scenes as given
+  replayed = dict(complete_pct=0.0, gmax_mean=1.0, na_mean=None, replays=dict(over_replays=figures(60.0, 4.0, 30.0)))
+  assert selection_score(replayed) == (60.0, 4.0, 30.0)
+  assert choose([(50.0, 3.0, 20.0), (60.0, 2.0, 40.0)]) == 1  # completion first
+  assert choose([(50.0, 3.0, 20.0), (50.0, 3.5, 40.0)]) == 1  # then G_max
+  assert choose([(50.0, 3.0, 30.0), (50.0, 3.0, 20.0), (50.0, 3.0, 25.0)]) == 1  # then fewer pushes
+  assert choose([(0.0, 1.5, None), (0.0, 1.0, None), (0.0, 1.5, None)]) == 0  # then the first given
+  assert choose([(0.0, 0.0, None), (10.0, 0.5, 80.0)]) == 1
 
 
 def test_stuck_pushes_are_the_closing_no_change_run_and_their_share_near_the_walls():
