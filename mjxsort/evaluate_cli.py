@@ -196,22 +196,25 @@ def _evaluate_policies(args, policy: str, seed_runs, eval_config, scene_list, ou
     with open(os.path.join(out, name, "results.json")) as f:
       results[name] = json.load(f)
   summary = _over_seeds(results)
-  extra, table = {}, _seeds_table(results, summary)
+  # several directories are seeds where their runs differ in the seed alone; otherwise (a run's
+  # snapshots, other settings) the mean +- std is over policies, and says so
+  what = "seeds" if runs_are_seeds([r["config"] for r in results.values()]) else "policies"
+  extra, table = {}, _seeds_table(results, summary, what)
   if eval_config.replays > 1:
     # each seed's figure as the mean of its replays: the seeds' spread without most of the rounding's
     replay_means = {k: {m: v["replays"]["over_replays"][m]["mean"] for m in METRICS} for k, v in results.items()}
     extra["over_seeds_of_replay_means"] = means = _over_seeds(replay_means)
     fmt = lambda k, spec: _mean_std(means, k, spec)
-    table += (f"\nOver {len(results)} seeds of each seed's mean over its {eval_config.replays} replays: complete "
+    table += (f"\nOver {len(results)} {what} of each one's mean over its {eval_config.replays} replays: complete "
               f"{fmt('complete_pct', '.1f')} %, G_max {fmt('gmax_mean', '.2f')}, change "
               f"{fmt('change_pct', '.1f')} %, N_A {fmt('na_mean', '.1f')}")
   with open(os.path.join(out, "results.json"), "w") as f:
     json.dump(dict(over_seeds=summary, per_seed={k: _metric_fields(v) for k, v in results.items()},
-                   policy=policy, scenes=args.scenes, **extra), f, indent=1)
+                   runs_are=what, policy=policy, scenes=args.scenes, **extra), f, indent=1)
   with open(os.path.join(out, "results.md"), "w") as f:
-    f.write(f"# Evaluation of {policy} ({len(results)} seeds) on {args.scenes}\n\n{table}\n")
+    f.write(f"# Evaluation of {policy} ({len(results)} {what}) on {args.scenes}\n\n{table}\n")
   print(table)
-  print(f"\nwrote {out}/results.md and results.json (each seed in its own directory)")
+  print(f"\nwrote {out}/results.md and results.json (each in its own directory)")
   return 0
 
 
@@ -413,11 +416,21 @@ def _over_seeds(results: dict) -> dict:
   return out
 
 
-def _seeds_table(results: dict, summary: dict) -> str:
+def runs_are_seeds(configs: list[dict]) -> bool:
+  """Whether run configs (config.json's) are seeds of one configuration: each a different
+  train.seed, and nothing else different."""
+  def rest(config):
+    train = {k: v for k, v in config.get("train", {}).items() if k not in ("seed", "n_seeds")}
+    return {**config, "train": train}
+  seeds = [c.get("train", {}).get("seed") for c in configs]
+  return len(set(seeds)) == len(seeds) and all(rest(c) == rest(configs[0]) for c in configs)
+
+
+def _seeds_table(results: dict, summary: dict, what: str) -> str:
   from mjxsort.evaluation import results_table
   table = results_table(list(results.items()))
   fmt = lambda k, spec: _mean_std(summary, k, spec)
-  return (f"{table}\n\nOver {len(results)} seeds (mean +- std of the per-seed figures): complete "
+  return (f"{table}\n\nOver {len(results)} {what} (mean +- std of their figures): complete "
           f"{fmt('complete_pct', '.1f')} %, G_max {fmt('gmax_mean', '.2f')}, change "
           f"{fmt('change_pct', '.1f')} %, N_A {fmt('na_mean', '.1f')}")
 

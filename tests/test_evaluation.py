@@ -504,6 +504,17 @@ def test_a_run_of_several_seeds_is_evaluated_seed_by_seed_with_mean_and_std(tmp_
     assert not (tmp_path / "x").exists()
 
 
+def test_several_runs_are_called_seeds_only_where_the_seed_alone_differs():
+  from mjxsort.evaluate_cli import runs_are_seeds
+  base = dict(agent=dict(gamma=0.99), train=dict(seed=0, n_seeds=1, iterations=100))
+  seed = lambda s, **train: dict(base, train=dict(base["train"], seed=s, **train))  # noqa: E731
+  assert runs_are_seeds([seed(0), seed(1), seed(2)])
+  assert runs_are_seeds([seed(5, n_seeds=2), seed(6)])
+  assert not runs_are_seeds([seed(0), seed(0)])  # a run's snapshots: one seed, "policies"
+  assert not runs_are_seeds([seed(0), seed(1, iterations=200)])
+  assert not runs_are_seeds([seed(0), dict(seed(1), agent=dict(gamma=0.0))])
+
+
 def test_select_on_ranks_completion_then_gmax_then_fewer_pushes():
   from mjxsort.evaluate_cli import choose, selection_score
   figures = lambda c, g, n: dict(complete_pct=dict(mean=c), gmax_mean=dict(mean=g), na_mean=dict(mean=n))  # noqa: E731
