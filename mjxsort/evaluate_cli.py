@@ -188,13 +188,9 @@ def _evaluate_policies(args, policy: str, seed_runs, eval_config, scene_list, ou
   if not seed_runs:
     return _evaluate(args, policy, eval_config, scene_list, out)
   # several seeds trained side by side: each evaluated on its own, then mean +- std over seeds
-  results = {}
-  for d, name in zip(seed_runs, output_names(seed_runs)):
-    code = _evaluate(args, d, eval_config, scene_list, os.path.join(out, name))
-    if code:
-      return code
-    with open(os.path.join(out, name, "results.json")) as f:
-      results[name] = json.load(f)
+  code, results = _evaluate_each(args, seed_runs, eval_config, scene_list, out)
+  if code:
+    return code
   summary = _over_seeds(results)
   # several directories are seeds where their runs differ in the seed alone; otherwise (a run's
   # snapshots, other settings) the mean +- std is over policies, and says so
@@ -216,6 +212,18 @@ def _evaluate_policies(args, policy: str, seed_runs, eval_config, scene_list, ou
   print(table)
   print(f"\nwrote {out}/results.md and results.json (each in its own directory)")
   return 0
+
+
+def _evaluate_each(args, runs, eval_config, scene_list, out: str):
+  """Each run directory into out/<its output name>: (exit code, {name: its results.json})."""
+  results = {}
+  for d, name in zip(runs, output_names(runs)):
+    code = _evaluate(args, d, eval_config, scene_list, os.path.join(out, name))
+    if code:
+      return code, results
+    with open(os.path.join(out, name, "results.json")) as f:
+      results[name] = json.load(f)
+  return 0, results
 
 
 def _check_selection(args, runs):
@@ -247,13 +255,10 @@ def selection_score(result: dict) -> tuple:
 
 def choose(scores) -> int:
   """Index of the best of several selection_score tuples: highest Complete %, then highest G_max,
-  then lowest N_A, then the first given; a missing figure (no scene completed: no N_A) ranks last."""
-  worst = float("inf")
-
+  then lowest N_A (none where no scene completed: last), then the first given."""
   def key(i):
     complete, gmax, na = scores[i]
-    return (-complete if complete is not None else worst, -gmax if gmax is not None else worst,
-            na if na is not None else worst, i)
+    return -complete, -gmax, float("inf") if na is None else na, i
   return min(range(len(scores)), key=key)
 
 
@@ -261,14 +266,11 @@ def _select_then_evaluate(args, runs, eval_config, select_list, scene_list, out:
   """Each run on the held-out scenes, then only the chosen one on --scenes, into out/chosen."""
   held_out = argparse.Namespace(**{**vars(args), "scenes": args.select_on})
   label = os.path.splitext(os.path.basename(os.path.normpath(args.select_on)))[0]
-  names, results = output_names(runs), []
-  for d, name in zip(runs, names):
-    code = _evaluate(held_out, d, eval_config, select_list, os.path.join(out, f"select-on-{label}", name))
-    if code:
-      return code
-    with open(os.path.join(out, f"select-on-{label}", name, "results.json")) as f:
-      results.append(json.load(f))
-  scores = [selection_score(r) for r in results]
+  code, results = _evaluate_each(held_out, runs, eval_config, select_list, os.path.join(out, f"select-on-{label}"))
+  if code:
+    return code
+  names = list(results)
+  scores = [selection_score(r) for r in results.values()]
   best = choose(scores)
   print(f"\nchose {runs[best]} on {args.select_on}; evaluating it on {args.scenes}", file=sys.stderr)
   code = _evaluate(args, runs[best], eval_config, scene_list, os.path.join(out, "chosen"))
