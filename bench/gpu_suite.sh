@@ -51,8 +51,9 @@
 #      is (on a GPU both optimisers on one flat vector, AgentConfig.flatten_optimizer's default),
 #      per array (--no-flatten-optimizer), and as it is with XLA's code generation on one thread
 #      per core (--xla_gpu_force_compilation_parallelism); VARIANTS=pointwise, matmul_all and
-#      matmul_all_graph_loops (not among the default three): as it is with --conv-as-matmul
-#      pointwise / all (part w), and all with XLA's command buffers extended to while loops and
+#      matmul_all_graph_loops (not among the default three): with --conv-as-matmul
+#      pointwise (the GPU default since 2026-12-25, so the same as as_is) / all (part w); no_matmul:
+#      with --conv-as-matmul none, cuDNN's convolutions (the GPU default before), and all with XLA's command buffers extended to while loops and
 #      conditionals (with no convolution left, the updates' loop body is all commands; the
 #      physics' Cholesky solves, cuSOLVER calls, still keep its loops out);
 #      compile_s and each 100-iteration chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its
@@ -163,6 +164,7 @@ if [ "$part" = g ]; then
     flags=(); xla=${XLA_FLAGS:-}
     [ $v = tree ] && flags=(--no-flatten-optimizer)
     [ $v = pointwise ] && flags=(--conv-as-matmul pointwise)
+    [ $v = no_matmul ] && flags=(--conv-as-matmul none)
     [ $v = matmul_all ] && flags=(--conv-as-matmul all)
     # and the loops whose bodies are then all commands (the updates') as CUDA graphs too
     [ $v = matmul_all_graph_loops ] && { flags=(--conv-as-matmul all)

@@ -3,7 +3,7 @@ mask fwd on s', mask fwd+bwd on s) per batch size and dtype, and greedy acting f
 
   python bench/learner_speed.py [--batches 15,64,256] [--dtypes float32,bfloat16] [--act 1024]
       [--norm fused,flax] [--size 224] [--seeds 1,3] [--next-forward separate,joint] [--profile DIR]
-      [--profile-compile DIR] [--optimizer auto|tree,flat] [--conv-as-matmul none,pointwise,all]
+      [--profile-compile DIR] [--optimizer auto|tree,flat] [--conv-as-matmul auto|none,pointwise,all]
 
 --seeds S vmaps the update over S independent learners (as `train.py --n-seeds S` does), each with
 its own batch: the figure is the time of all S updates together.
@@ -15,8 +15,9 @@ activations, autodiff backward), the implementation the hand-written norm replac
 concat(s, s') instead of once on each).
 
 --conv-as-matmul pointwise / all times the nets with NetConfig.conv_as_matmul (their 1x1 / all
-convolutions as matrix products over channels, the same parameters); none, the default, keeps
-cuDNN's convolutions.
+convolutions as matrix products over channels, the same parameters), none with cuDNN's
+convolutions; auto, the default, is train.py's (pointwise on a GPU, none elsewhere). Each line
+names the one used.
 
 --profile-compile DIR traces the first configuration's compilation and prints where the compiler's
 host time goes (its passes, autotuning, code generation; bench/profile_summary.py).
@@ -64,9 +65,9 @@ def main():
   p.add_argument("--next-forward", default="separate", help="separate and/or joint (AgentConfig.joint_next_forward)")
   p.add_argument("--optimizer", default="auto",
                  help="auto (train.py's: flat on a GPU), tree and/or flat (AgentConfig.flatten_optimizer)")
-  p.add_argument("--conv-as-matmul", default="none",
-                 help="none, pointwise and/or all: which of the nets' convolutions run as products "
-                      "(NetConfig.conv_as_matmul)")
+  p.add_argument("--conv-as-matmul", default="auto",
+                 help="auto (train.py's: pointwise on a GPU), none, pointwise and/or all: which of the "
+                      "nets' convolutions run as products (NetConfig.conv_as_matmul)")
   p.add_argument("--profile", default="", metavar="DIR",
                  help="also trace 5 updates of the first configuration into DIR (jax.profiler, Perfetto "
                       "trace) and print where their device time goes (bench/profile_summary.py)")
@@ -76,9 +77,9 @@ def main():
   bad = [o for o in args.optimizer.split(",") if o not in OPTIMIZER_SETTINGS]
   if bad:  # before any configuration is compiled
     raise SystemExit(f"--optimizer: one of {', '.join(OPTIMIZER_SETTINGS)}, got {bad[0]!r}")
-  bad = [o for o in args.conv_as_matmul.split(",") if o not in ("none", "pointwise", "all")]
+  bad = [o for o in args.conv_as_matmul.split(",") if o not in ("auto", "none", "pointwise", "all")]
   if bad:
-    raise SystemExit(f"--conv-as-matmul: none, pointwise and/or all, got {bad[0]!r}")
+    raise SystemExit(f"--conv-as-matmul: auto, none, pointwise and/or all, got {bad[0]!r}")
   profiled = compile_profiled = False
   n = args.size
   forwards = args.next_forward.split(",")
@@ -89,6 +90,7 @@ def main():
     agent = Agent(AgentConfig(joint_next_forward=forward == "joint", flatten_optimizer=OPTIMIZER_SETTINGS[optimizer]),
                   NetConfig(compute_dtype=dtype, conv_as_matmul=matmul), 8)
     optimizer = "flat" if dqn.flatten_optimizer_for(agent.config, jax.default_backend()) else "tree"
+    matmul = networks.conv_as_matmul_for(agent.net_config, jax.default_backend())
     for seeds, b in ((int(s), int(x)) for s in args.seeds.split(",") for x in args.batches.split(",")):
       stack = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (seeds,) + x.shape), tree)
       learner = jax.vmap(agent.init, (0, None))(jax.random.split(jax.random.PRNGKey(0), seeds), n)

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 import profile_summary  # noqa: E402
 from common import OPTIMIZER_SETTINGS, emit, timed  # noqa: E402
-from mjxsort import dqn, exploration, presets, replay as rp  # noqa: E402
+from mjxsort import dqn, exploration, networks, presets, replay as rp  # noqa: E402
 from mjxsort.env import heightmap as hm  # noqa: E402
 from mjxsort.env.wrappers import make_reset_pool  # noqa: E402
 from mjxsort.training import PROFILE_SCOPES, make_train  # noqa: E402
@@ -110,6 +110,7 @@ def main():
     emit(bench="train_speed", n_envs=n_envs, updates_per_iteration=args.updates, dtype=args.dtype,
          preset=args.preset, pad_acting_to_batch=args.pad_acting, joint_next_forward=args.joint_next_forward,
          flatten_optimizer=dqn.flatten_optimizer_for(config.agent, jax.default_backend()),
+         conv_as_matmul=networks.conv_as_matmul_for(config.net, jax.default_backend()),
          batch_size=config.replay.batch_size,
          iteration_ms=per_it * 1e3, pushes_per_s=n_envs / per_it, updates_per_s=args.updates / per_it,
          compile_s=compile_s, lower_s=lower_s, compile_traced=bool(compile_dir), side_by_side=int(barrier_n or 1),

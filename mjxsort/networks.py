@@ -44,7 +44,7 @@ class NetConfig:
   change shows in the greedy choice only once it crosses a step), while XLA's CPU backend keeps
   most of the float32 sums. Not the default until measured on a GPU (docs/RESULTS.md, "One policy on
   two platforms")."""
-  conv_as_matmul: Literal["none", "pointwise", "all"] = "none"
+  conv_as_matmul: Literal["auto", "none", "pointwise", "all"] = "auto"
   """Convolutions written as matrix products over channels, the same sums and parameters:
   "pointwise" the 1x1 ones (two of the three in every residual block, and the shortcuts; 53 of a
   thesis-size forward's 80), "all" every one (a k x k convolution as one product of its k*k
@@ -53,7 +53,9 @@ class NetConfig:
   convolution is launched from the host on its own and splits them (docs/PERFORMANCE.md,
   sixtieth session). "none": cuDNN's (XLA's) convolutions. On one H200 "pointwise" cut the
   `fast` update by 13 % and an iteration by 10 %, "all" made the update 67 % slower (sixty-first
-  session); not the default until a whole run confirms it."""
+  session); a whole `fast` run with it on an H100 learned as the others (sixty-second session).
+  "auto" (the default): "pointwise" on a GPU, "none" elsewhere (XLA's CPU convolutions are not
+  launches of their own); a run's config.json keeps the value it used."""
 
   def __post_init__(self):
     for name in ("q_channels", "mask_channels"):
@@ -62,8 +64,9 @@ class NetConfig:
         raise ValueError(f"NetConfig.{name} must be 3 channel counts >= 2, got {ch!r}")
     if self.levels < 1:
       raise ValueError(f"NetConfig.levels must be >= 1, got {self.levels}")
-    if self.conv_as_matmul not in ("none", "pointwise", "all"):
-      raise ValueError(f"NetConfig.conv_as_matmul must be none, pointwise or all, got {self.conv_as_matmul!r}")
+    if self.conv_as_matmul not in ("auto", "none", "pointwise", "all"):
+      raise ValueError("NetConfig.conv_as_matmul must be auto, none, pointwise or all, "
+                       f"got {self.conv_as_matmul!r}")
 
   @property
   def dtype(self):
@@ -192,17 +195,30 @@ class HourglassNet(nn.Module):
                            conv_as_matmul=self.conv_as_matmul).astype(jnp.float32)
 
 
+def conv_as_matmul_for(config: NetConfig, backend: str) -> str:
+  """NetConfig.conv_as_matmul as used on `backend` (jax.default_backend()): "auto" is a GPU's
+  "pointwise", elsewhere "none"."""
+  if config.conv_as_matmul != "auto":
+    return config.conv_as_matmul
+  return "pointwise" if backend == "gpu" else "none"
+
+
+def resolved_for_backend(config: NetConfig, backend: str) -> NetConfig:
+  """The config with conv_as_matmul decided for `backend` where it is "auto"."""
+  return dataclasses.replace(config, conv_as_matmul=conv_as_matmul_for(config, backend))
+
+
 def make_q_net(config: NetConfig, n_rotations: int) -> HourglassNet:
   return HourglassNet(config.q_channels, n_rotations, config.levels, config.skip_blocks,
                       config.latent_blocks, config.height_scale, config.dtype, config.float32_head,
-                      config.conv_as_matmul)
+                      conv_as_matmul_for(config, jax.default_backend()))
 
 
 def make_mask_net(config: NetConfig, n_rotations: int) -> HourglassNet:
   """Outputs logits; sigmoid(logit) is the predicted probability that a push changes the scene."""
   return HourglassNet(config.mask_channels, n_rotations, config.levels, config.skip_blocks,
                       config.latent_blocks, config.height_scale, config.dtype, config.float32_head,
-                      config.conv_as_matmul)
+                      conv_as_matmul_for(config, jax.default_backend()))
 
 
 MASKED_Q = -1e9  # Q of actions the mask net predicts to change nothing (finite, unlike -float max)

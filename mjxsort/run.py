@@ -14,7 +14,7 @@ import time
 import jax
 import numpy as np
 
-from mjxsort import checkpoint, device_memory, dqn, machine, sharding
+from mjxsort import checkpoint, device_memory, dqn, machine, networks, sharding
 from mjxsort.training import RunConfig, make_train, state_shardings
 
 
@@ -76,9 +76,11 @@ def _seed_slice(tree, i: int, n_seeds: int):
 def train_loop(config: RunConfig, run_dir: str, resume: bool, quiet: bool, progress_cls, summarize, warn,
                time_limit_s: float | None = None):
   t_start = time.time()
-  # the optimiser states' layout is fixed by the run: config.json keeps the value used here
-  agent_config = dqn.resolved_for_backend(config.agent, jax.default_backend())
-  config = dataclasses.replace(config, agent=agent_config)
+  # the optimiser states' layout and the nets' program are fixed by the run: config.json keeps
+  # the values used here
+  backend = jax.default_backend()
+  config = dataclasses.replace(config, agent=dqn.resolved_for_backend(config.agent, backend),
+                               net=networks.resolved_for_backend(config.net, backend))
   warn(config)
   tc = config.train
   n_seeds = tc.n_seeds

@@ -117,7 +117,9 @@ class RunConfig:
           raise ValueError(f"{cls.__name__}.{k}: expected {_type_name(default)}, got {v!r}")
         out[k] = tuple(v) if isinstance(default, tuple) else v
       return cls(**out)
-    return RunConfig(env=build(EnvConfig, d.get("env", {})), net=build(NetConfig, d.get("net", {})),
+    # runs from before conv_as_matmul existed ran lax's convolutions (the same sums)
+    return RunConfig(env=build(EnvConfig, d.get("env", {})),
+                     net=build(NetConfig, {"conv_as_matmul": "none", **d.get("net", {})}),
                      # runs from before flatten_optimizer existed trained per array
                      agent=build(AgentConfig, {"flatten_optimizer": False, **d.get("agent", {})}),
                      replay=build(ReplayConfig, d.get("replay", {})),

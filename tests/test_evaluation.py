@@ -750,6 +750,10 @@ def test_a_config_field_of_the_wrong_type_is_named_in_the_error(tmp_path):
   # a run from before the option trained (and resumes) with per-array optimiser states
   assert RunConfig.from_dict({"agent": {"gamma": 0.5}}).agent.flatten_optimizer is False
   assert RunConfig.from_dict({}).agent.flatten_optimizer is False
+  # and ran lax's convolutions; a setting given is kept, "auto" too (decided when run)
+  assert RunConfig.from_dict({"net": {"levels": 2}}).net.conv_as_matmul == "none"
+  for setting in ("auto", "none", "pointwise", "all"):
+    assert RunConfig.from_dict({"net": {"conv_as_matmul": setting}}).net.conv_as_matmul == setting
 
 
 def test_a_malformed_run_config_is_named_in_the_error(tmp_path):

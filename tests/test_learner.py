@@ -80,7 +80,7 @@ def test_conv_as_matmul_keeps_the_parameters_and_the_sums_of_the_convolutions(mo
   """NetConfig.conv_as_matmul: the same parameters (a checkpoint of either loads in the other),
   the same outputs and gradients as lax's convolutions, with per-scene weights too (the
   test-time step), and the convolutions it names gone from the program."""
-  config = tiny_net_config()
+  config = dataclasses.replace(tiny_net_config(), conv_as_matmul="none")
   conv_net = networks.make_q_net(config, 4)
   dot_net = networks.make_q_net(dataclasses.replace(config, conv_as_matmul=mode), 4)
   x = jax.random.uniform(jax.random.PRNGKey(1), (2, 32, 32), maxval=0.05)
@@ -127,8 +127,22 @@ def test_matmul_conv_against_lax_and_its_refusals():
     networks.matmul_conv(x, w, (2, 2), "VALID")
   with pytest.raises(ValueError, match="stride-1 unpadded"):
     networks.matmul_conv(x, w, (1, 1), "SAME")
-  with pytest.raises(ValueError, match="conv_as_matmul"):
+  with pytest.raises(ValueError, match="conv_as_matmul must be auto, none, pointwise or all, got 'some'"):
     NetConfig(conv_as_matmul="some")
+
+
+def test_conv_as_matmul_defaults_to_pointwise_on_a_gpu_only():
+  """"auto", the default, is "pointwise" on a GPU (products inside XLA's command buffers) and
+  "none" elsewhere; a setting of the user's wins on either, and the nets are built with it."""
+  assert NetConfig().conv_as_matmul == "auto"
+  assert networks.conv_as_matmul_for(NetConfig(), "gpu") == "pointwise"
+  assert networks.conv_as_matmul_for(NetConfig(), "cpu") == "none"
+  for setting in ("none", "pointwise", "all"):
+    assert all(networks.conv_as_matmul_for(NetConfig(conv_as_matmul=setting), b) == setting for b in ("gpu", "cpu"))
+  assert networks.resolved_for_backend(NetConfig(levels=2), "gpu") == NetConfig(levels=2, conv_as_matmul="pointwise")
+  backend = jax.default_backend()
+  assert networks.make_q_net(NetConfig(), 8).conv_as_matmul == networks.conv_as_matmul_for(NetConfig(), backend)
+  assert networks.make_mask_net(NetConfig(conv_as_matmul="all"), 8).conv_as_matmul == "all"
 
 
 def test_thesis_size_q_net_parameter_count():

@@ -84,6 +84,7 @@ def test_checkpoint_roundtrip_and_resume_is_bit_exact(tmp_path):
   assert saved["train"]["iterations"] == 30
   # the optimiser states' layout decided for this backend is kept, not left to the next machine's
   assert saved["agent"]["flatten_optimizer"] is False
+  assert saved["net"]["conv_as_matmul"] == "none"  # "auto" decided for the CPU, kept likewise
   assert sorted(os.listdir(part / "snapshots")) == ["iteration-000010", "iteration-000020", "iteration-000030"]
   # each start of the run notes what it ran on, the resumed ones appended
   starts = [json.loads(line) for line in open(part / "machine.jsonl")]
