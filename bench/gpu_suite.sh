@@ -53,8 +53,9 @@
 #      per core (--xla_gpu_force_compilation_parallelism); VARIANTS=pointwise, matmul_all and
 #      matmul_all_graph_loops (not among the default three): with --conv-as-matmul pointwise
 #      (the GPU default since 2026-12-25, so as_is there) / all (part w), and all with XLA's
-#      command buffers extended to while loops and conditionals (with no convolution left, the updates' loop body is all commands; the
-#      physics' Cholesky solves, cuSOLVER calls, still keep its loops out); no_matmul: with
+#      command buffers extended to while loops and conditionals (with no convolution left, the
+#      updates' loop body is all commands; the physics' Cholesky solves, cuSOLVER calls, still
+#      keep its loops out); no_matmul: with
 #      --conv-as-matmul none, cuDNN's convolutions (the GPU default before 2026-12-25);
 #      compile_s and each 100-iteration chunk's wall_s in OUT_DIR/train_<variant>.jsonl (its
 #      metrics.jsonl). Each may take ~250 s where no autotuning results are shipped for the card
