@@ -208,17 +208,19 @@ def resolved_for_backend(config: NetConfig, backend: str) -> NetConfig:
   return dataclasses.replace(config, conv_as_matmul=conv_as_matmul_for(config, backend))
 
 
-def make_q_net(config: NetConfig, n_rotations: int) -> HourglassNet:
-  return HourglassNet(config.q_channels, n_rotations, config.levels, config.skip_blocks,
-                      config.latent_blocks, config.height_scale, config.dtype, config.float32_head,
+def _make_net(config: NetConfig, channels, n_rotations: int) -> HourglassNet:
+  return HourglassNet(channels, n_rotations, config.levels, config.skip_blocks, config.latent_blocks,
+                      config.height_scale, config.dtype, config.float32_head,
                       conv_as_matmul_for(config, jax.default_backend()))
+
+
+def make_q_net(config: NetConfig, n_rotations: int) -> HourglassNet:
+  return _make_net(config, config.q_channels, n_rotations)
 
 
 def make_mask_net(config: NetConfig, n_rotations: int) -> HourglassNet:
   """Outputs logits; sigmoid(logit) is the predicted probability that a push changes the scene."""
-  return HourglassNet(config.mask_channels, n_rotations, config.levels, config.skip_blocks,
-                      config.latent_blocks, config.height_scale, config.dtype, config.float32_head,
-                      conv_as_matmul_for(config, jax.default_backend()))
+  return _make_net(config, config.mask_channels, n_rotations)
 
 
 MASKED_Q = -1e9  # Q of actions the mask net predicts to change nothing (finite, unlike -float max)
