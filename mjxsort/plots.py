@@ -81,8 +81,9 @@ def save_orientation_histogram(path, counts, n_rotations):
   plt.close(fig)
 
 
-def save_learning_curves(path, records, keys=("completion_rate", "objects_sorted", "change_rate", "mean_q",
-                                              "mean_target", "loss", "epsilon")):
+def save_learning_curves(path, records, keys=("completion_rate", "objects_sorted", "cubes_left",
+                                              "cuboids_left", "change_rate", "mean_q", "mean_target",
+                                              "loss", "epsilon")):
   """records: the metrics rows of one run, or {label: rows} for several runs in one figure."""
   runs = records if isinstance(records, dict) else {"": records}
   keys = [k for k in keys if any(k in r for rows in runs.values() for r in rows)]

@@ -77,6 +77,8 @@ def summarize(raw: dict, iteration: int, wall: float) -> dict:
       iteration=iteration, episodes=int(r["episodes"]),
       completion_rate=r["completed"] / ep if r["episodes"] else None,
       objects_sorted=r["sorted"] / ep if r["episodes"] else None,
+      cubes_left=r["cubes_left"] / ep if r["episodes"] else None,
+      cuboids_left=r["cuboids_left"] / ep if r["episodes"] else None,
       episode_return=r["episode_return"] / ep if r["episodes"] else None,
       episode_length=r["episode_length"] / ep if r["episodes"] else None,
       change_rate=r["changes"] / max(r["pushes"], 1.0),

@@ -21,6 +21,7 @@ from mjxsort.checkpoint import CheckpointError
 from mjxsort.cli import is_flag_type
 from mjxsort.dqn import Agent, AgentConfig, Learner, pick
 from mjxsort.env.config import EnvConfig
+from mjxsort.env.scene_xml import CUBE
 from mjxsort.env.sorting_env import BinSortEnv, State
 from mjxsort.env.wrappers import auto_reset_step, live_pool_indices, make_reset_pool, pick_from_pool
 from mjxsort.exploration import ExploreConfig
@@ -180,10 +181,6 @@ class TrainState:
 PROFILE_SCOPES = ("act", "env_step", "physics", "heightmap", "replay_add", "replay_sample", "update",
                   "replay_priorities", "reset_pool")
 
-METRIC_KEYS = ("episodes", "completed", "sorted", "episode_return", "episode_length", "pushes",
-               "changes", "loss", "mask_loss", "updates", "q_sum", "q_count", "target_sum")
-
-
 def state_shardings(mesh, state: TrainState) -> TrainState:
   """Shardings of a TrainState (arrays or shapes): scene-batched fields and replay slots split over
   the mesh's scene axis, everything else replicated."""
@@ -196,8 +193,11 @@ def state_shardings(mesh, state: TrainState) -> TrainState:
 
 
 # What one iteration reports; a chunk reports their sums, and the last epsilon and gamma.
-ITERATION_METRICS = ("episodes", "completed", "sorted", "episode_return", "episode_length", "pushes",
-                     "changes", "loss", "mask_loss", "updates", "q_sum", "q_count", "target_sum")
+# cubes_left / cuboids_left: objects of each kind still on the table when an episode ends, so that
+# a policy which has learnt only one goal shows it in training (sorted alone hides which side)
+ITERATION_METRICS = ("episodes", "completed", "sorted", "cubes_left", "cuboids_left", "episode_return",
+                     "episode_length", "pushes", "changes", "loss", "mask_loss", "updates", "q_sum",
+                     "q_count", "target_sum")
 
 
 def make_train(config: RunConfig, mesh=None):
@@ -209,6 +209,7 @@ def make_train(config: RunConfig, mesh=None):
   tc, ex, rc = config.train, config.explore, config.replay
   size = config.env.heightmap_size
   k_rot = config.env.n_rotations
+  is_cube = jnp.asarray(env.object_types == CUBE)  # (n_objects,)
   n_envs = tc.n_envs
   act_rows = rc.batch_size if tc.pad_acting_to_batch else n_envs
 
@@ -286,6 +287,8 @@ def make_train(config: RunConfig, mesh=None):
     metrics = dict(
         episodes=jnp.sum(done), completed=jnp.sum(transition.terminal),
         sorted=jnp.sum(jnp.where(done, transition.sorted_count, 0)),
+        cubes_left=jnp.sum(done[:, None] & transition.active & is_cube),
+        cuboids_left=jnp.sum(done[:, None] & transition.active & ~is_cube),
         episode_return=jnp.sum(jnp.where(done, ep_return, 0.0)),
         episode_length=jnp.sum(jnp.where(done, transition.step_count, 0)),
         pushes=jnp.asarray(n_envs), changes=jnp.sum(changed),

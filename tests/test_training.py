@@ -320,6 +320,15 @@ def test_tiny_preset_learns_on_cpu(tmp_path):
   assert mean(last, "objects_sorted") > mean(first, "objects_sorted") + 0.15, rows
   assert mean(last, "change_rate") > 2 * mean(first, "change_rate"), rows
   assert rows[-1]["updates"] == 50 * 2, rows[-1]  # the preset's 2 updates in each iteration
+  # objects left at an episode's end, by kind: one cube and one cuboid per scene, of which sorted
+  # ones are gone (and those that settle in their own goal at reset, hence <=); fewer left as
+  # the policy sorts more (this run on the dev CPU: 1.54 -> 1.16 over the first and last three)
+  ended = [r for r in rows if r["episodes"]]
+  for r in ended:
+    assert 0 <= r["cubes_left"] <= 1 and 0 <= r["cuboids_left"] <= 1, r
+    assert r["cubes_left"] + r["cuboids_left"] <= 2 - r["objects_sorted"] + 1e-6, r
+  left = lambda rs: mean(rs, "cubes_left") + mean(rs, "cuboids_left")
+  assert left(ended[-3:]) < left(ended[:3]) - 0.1, rows
   assert (out / "learning_curve.png").stat().st_size > 1000
   assert (out / "policy.npz").exists()
 
