@@ -181,6 +181,7 @@ class TrainState:
 PROFILE_SCOPES = ("act", "env_step", "physics", "heightmap", "replay_add", "replay_sample", "update",
                   "replay_priorities", "reset_pool")
 
+
 def state_shardings(mesh, state: TrainState) -> TrainState:
   """Shardings of a TrainState (arrays or shapes): scene-batched fields and replay slots split over
   the mesh's scene axis, everything else replicated."""
