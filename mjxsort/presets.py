@@ -25,11 +25,13 @@ def fast() -> RunConfig:
   iterations: epsilon decays over the first 600, learning starts after 800 pushes, a target update
   every 120 iterations (240 updates; with 60, i.e. 120 updates, the predicted Q overestimated and
   the same seed completed 10 % of the protocol after 4,900 iterations, against 60 % after 4,000),
-  the gamma schedule over the first 300 iterations. On an H200 an iteration took ~86-95 ms with
-  per-array optimisers (the flat ones, the GPU default now, are not timed in the chunk yet) and
-  compiling the chunk 194-287 s cold at XLA's autotuning level 4, 138 s at level 2 (train.py's
-  default); after 6,600 iterations seed 0 completed 77.5 % of the protocol (docs/RESULTS.md, "A
-  seventh GPU run")."""
+  the gamma schedule over the first 300 iterations. With the GPU defaults (flat optimiser, 1x1
+  convolutions as products) an iteration takes 78-81 ms on an H100 or H200 and compiling the chunk
+  126-198 s with the shipped autotuning results. One 9-minute command per seed gave six seeds
+  2,700-4,300 iterations and 5.0-72.5 % of the protocol (31 % on average); `checkpoints/best` is
+  a run of 6,000 iterations in two commands with a target refresh every 240 iterations
+  (docs/RESULTS.md). Two updates per iteration, not one: with one, the same command gave more
+  iterations, fewer updates and less learning."""
   return RunConfig(
       env=EnvConfig(heightmap_size=64),
       net=NetConfig(compute_dtype="bfloat16"),
