@@ -508,7 +508,8 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
   print(f"ran {timing['episodes']} episodes ({pushes} pushes) in {timing['run_s']:.1f} s", file=sys.stderr,
         flush=True)
   gamma = run.agent.gamma if run else 0.99
-  replay_records = [ev.episode_records(scene_list, jax.tree.map(lambda x: x[r * n:(r + 1) * n], all_traces), gamma)
+  replay_records = [ev.episode_records(scene_list, jax.tree.map(lambda x: x[r * n:(r + 1) * n], all_traces), gamma,
+                                       env.object_types)
                     for r in range(eval_config.replays)]
   traces = jax.tree.map(lambda x: x[:n], all_traces)
   records = replay_records[0]
@@ -531,7 +532,9 @@ def _evaluate(args, policy: str, eval_config, scene_list, out: str) -> int:
   table = ev.results_table([(name, overall)] + [(f"  {s}", m) for s, m in per_subset.items()])
   everything = [r for rs in replay_records for r in rs]
   results["stuck"] = stuck = ev.stuck_summary(everything, env.config)
-  table += "\n\n" + _ended_line(replay_records, env.config.max_no_change) + _stuck_line(stuck)
+  results["sorted_by_kind"] = ev.sorted_by_kind(records)
+  table += ("\n\n" + _ended_line(replay_records, env.config.max_no_change) + _stuck_line(stuck)
+            + _kinds_line(replay_records))
   with open(os.path.join(out, "results.json"), "w") as f:
     json.dump(results, f, indent=1)
   with open(os.path.join(out, "results.md"), "w") as f:
@@ -565,6 +568,23 @@ def _ended_line(replay_records, max_no_change: int) -> str:
     return (f"{len(records) - ended['goal']} of {len(records)}: {ended['no_change']} after more than "
             f"{max_no_change} pushes in a row without change, {ended['push_limit']} at the push limit")
   line = f"Not completed: {counts(replay_records[0])}"
+  if len(replay_records) > 1:
+    line += f"; over all {len(replay_records)} replays {counts([r for rs in replay_records for r in rs])}"
+  return line + "."
+
+
+def _kinds_line(replay_records) -> str:
+  """Objects sorted per kind (cubes: the left goal, cuboids: the right), over the scenes as given
+  and, with replays, over all."""
+  from mjxsort import evaluation as ev
+  def counts(records):
+    kinds = ev.sorted_by_kind(records)
+    share = lambda k: f"{kinds[k]['sorted']} of {kinds[k]['present']}" + (  # noqa: E731
+        f" ({100 * kinds[k]['sorted'] / kinds[k]['present']:.0f} %)" if kinds[k]["present"] else "")
+    return f"cubes {share('cubes')}, cuboids {share('cuboids')}"
+  if ev.sorted_by_kind(replay_records[0]) is None:
+    return ""
+  line = f" Sorted: {counts(replay_records[0])}"
   if len(replay_records) > 1:
     line += f"; over all {len(replay_records)} replays {counts([r for rs in replay_records for r in rs])}"
   return line + "."

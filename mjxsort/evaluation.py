@@ -24,6 +24,7 @@ from mjxsort import checkpoint, policies, scenes as sc, sharding
 from mjxsort.adaptation import ADAPT_OPTIMIZERS, Adapter
 from mjxsort.dqn import Agent
 from mjxsort.env.config import EnvConfig
+from mjxsort.env.scene_xml import CUBE
 from mjxsort.env.sorting_env import BinSortEnv
 from mjxsort.exploration import ucb_action
 from mjxsort.networks import apply_mask
@@ -269,7 +270,7 @@ def _episode_program(env_config: EnvConfig, kind: str, eval_config: EvalConfig, 
     # the truncation's reason: more than max_no_change pushes in a row that changed nothing
     return dict(trace, terminal=final.terminal, truncated=final.truncated,
                 stuck=final.truncated & (final.no_change_count > c.max_no_change), sorted=final.sorted_count,
-                steps=final.step_count, frames=frames, initial_active=state.active,
+                steps=final.step_count, frames=frames, initial_active=state.active, final_active=final.active,
                 adapt_delta=jnp.asarray(delta, jnp.float32))
 
   batch = jax.vmap(one_scene, in_axes=(0, 0, None, None, None))
@@ -327,10 +328,13 @@ def ended_by_counts(records: list[dict]) -> dict[str, int]:
   return {reason: sum(r["ended_by"] == reason for r in records) for reason in ("goal", "no_change", "push_limit")}
 
 
-def episode_records(scene_list, traces, gamma: float) -> list[dict]:
+def episode_records(scene_list, traces, gamma: float, object_types=None) -> list[dict]:
   """One record per scene of `run_episodes`' traces. ended_by: "goal", "no_change" (truncated after
-  more than EnvConfig.max_no_change pushes in a row without change) or "push_limit"."""
+  more than EnvConfig.max_no_change pushes in a row without change) or "push_limit". With the env's
+  object_types (slot -> CUBE / CUBOID) also, per kind, the objects in the scene at its start and
+  those sorted (gone by its end: an object leaves the scene only into its own goal)."""
   records = []
+  is_cube = None if object_types is None else np.asarray(object_types) == CUBE
   for i, s in enumerate(scene_list):
     valid = traces["valid"][i]
     n = int(valid.sum())
@@ -344,7 +348,22 @@ def episode_records(scene_list, traces, gamma: float) -> list[dict]:
         actions=traces["action"][i][:n].tolist(), rewards=[float(r) for r in rewards],
         predicted_q=[float(q) for q in traces["q"][i][:n]],
         true_return=[float(g) for g in discounted_returns(rewards, gamma)]))
+    if is_cube is not None:
+      start = np.asarray(traces["initial_active"][i], bool)
+      gone = start & ~np.asarray(traces["final_active"][i], bool)
+      records[-1].update(cubes=int((start & is_cube).sum()), cuboids=int((start & ~is_cube).sum()),
+                         sorted_cubes=int((gone & is_cube).sum()), sorted_cuboids=int((gone & ~is_cube).sum()))
   return records
+
+
+def sorted_by_kind(records: list[dict]) -> dict | None:
+  """Objects sorted and objects in the scenes, per kind, summed over the records (None without the
+  per-kind fields): a policy that has learnt one goal only sorts most of one kind, little of the
+  other."""
+  if not records or any("sorted_cubes" not in r for r in records):
+    return None
+  return {kind: dict(sorted=sum(r[f"sorted_{kind}"] for r in records), present=sum(r[kind] for r in records))
+          for kind in ("cubes", "cuboids")}
 
 
 def stuck_pushes(records: list[dict], max_no_change: int) -> list[list[int]]:

@@ -38,6 +38,22 @@ def test_metrics_from_hand_made_traces():
   assert none["na_mean"] is None and none["complete_pct"] == 0.0
 
 
+def test_sorted_by_kind_from_hand_made_traces():
+  # slots: cube, cube, cuboid; scene 0 starts with all three and ends with cube 1 and the cuboid
+  # left, scene 1 starts without cube 1 and ends empty
+  traces = dict(valid=np.ones((2, 3), bool), reward=np.zeros((2, 3)), terminal=np.array([False, True]),
+                truncated=np.array([True, False]), stuck=np.array([True, False]), sorted=np.array([1, 2]),
+                changed=np.ones((2, 3), bool), action=np.zeros((2, 3, 3), int), q=np.zeros((2, 3)),
+                initial_active=np.array([[1, 1, 1], [1, 0, 1]], bool),
+                final_active=np.array([[0, 1, 1], [0, 0, 0]], bool))
+  scene_list = [sc.Scene(f"s{i}", [], "training") for i in range(2)]
+  records = ev.episode_records(scene_list, traces, 0.99, object_types=np.array([0, 0, 1]))
+  assert [(r["cubes"], r["cuboids"], r["sorted_cubes"], r["sorted_cuboids"]) for r in records] == [
+      (2, 1, 1, 0), (1, 1, 1, 1)]
+  assert ev.sorted_by_kind(records) == dict(cubes=dict(sorted=2, present=3), cuboids=dict(sorted=1, present=2))
+  assert ev.sorted_by_kind(ev.episode_records(scene_list, traces, 0.99)) is None  # no kinds given
+
+
 def test_completion_interval_is_wilsons():
   # published: 0 of 10 -> 0-27.75 %; by hand from the formula: 38 of 40 -> 83.50-98.62 %
   assert ev.wilson_interval_pct(0, 10) == pytest.approx([0.0, 27.75], abs=0.01)
@@ -177,6 +193,27 @@ def test_heuristic_completes_and_random_does_not_through_cli(tmp_path):
     assert ended == {r: sum(e["ended_by"] == r for e in records) for r in ("goal", "no_change", "push_limit")}
     assert sum(ended.values()) == 4
   assert any(e["ended_by"] != "goal" for e in json.loads((tmp_path / "random" / "traces.json").read_text()))
+  # per kind: the scene file's cubes and cuboids outside their own goal (x < -0.1 m is the left,
+  # cubes', x > 0.1 m the right, cuboids'; those inside leave at reset: the file's 2 + 1 become
+  # 1 + 0, 1 + 1, 2 + 1, 2 + 1), and the sorted ones adding up to the env's own count of objects
+  # pushed into their goal (a completed scene: all of each kind)
+  edge = 0.4 / 2 - 0.1
+  in_play = {d["name"]: (sum(o["type"] == "cube" and o["x"] >= -edge for o in d["objects"]),
+                         sum(o["type"] == "cuboid" and o["x"] <= edge for o in d["objects"]))
+             for d in json.loads(scenes.read_text())["scenes"]}
+  assert list(in_play.values()) == [(1, 0), (1, 1), (2, 1), (2, 1)]
+  for policy in ("heuristic", "random"):
+    records = json.loads((tmp_path / policy / "traces.json").read_text())
+    for e in records:
+      assert (e["cubes"], e["cuboids"]) == in_play[e["scene"]], e["scene"]
+      assert e["sorted_cubes"] + e["sorted_cuboids"] == e["sorted"], e
+      if e["completed"]:
+        assert (e["sorted_cubes"], e["sorted_cuboids"]) == in_play[e["scene"]], e
+    kinds = results[policy]["sorted_by_kind"]
+    assert kinds == {k: dict(sorted=sum(e[f"sorted_{k}"] for e in records),
+                             present=sum(n[i] for n in in_play.values()))
+                     for i, k in enumerate(("cubes", "cuboids"))}
+    assert f"Sorted: cubes {kinds['cubes']['sorted']} of 6" in (tmp_path / policy / "results.md").read_text()
   for key in ("complete_pct", "gmax_mean", "gmax_std", "change_pct", "na_mean", "na_std",
               "per_subset", "n_scenes", "config"):
     assert key in results["heuristic"]
