@@ -577,16 +577,17 @@ def _kinds_line(replay_records) -> str:
   """Objects sorted per kind (cubes: the left goal, cuboids: the right), over the scenes as given
   and, with replays, over all."""
   from mjxsort import evaluation as ev
-  def counts(records):
-    kinds = ev.sorted_by_kind(records)
+  def counts(kinds):
     share = lambda k: f"{kinds[k]['sorted']} of {kinds[k]['present']}" + (  # noqa: E731
         f" ({100 * kinds[k]['sorted'] / kinds[k]['present']:.0f} %)" if kinds[k]["present"] else "")
     return f"cubes {share('cubes')}, cuboids {share('cuboids')}"
-  if ev.sorted_by_kind(replay_records[0]) is None:
+  first = ev.sorted_by_kind(replay_records[0])
+  if first is None:
     return ""
-  line = f" Sorted: {counts(replay_records[0])}"
+  line = f" Sorted: {counts(first)}"
   if len(replay_records) > 1:
-    line += f"; over all {len(replay_records)} replays {counts([r for rs in replay_records for r in rs])}"
+    everything = ev.sorted_by_kind([r for rs in replay_records for r in rs])
+    line += f"; over all {len(replay_records)} replays {counts(everything)}"
   return line + "."
 
 
